@@ -402,3 +402,81 @@ def test_random_programs_match_a_reference_interpreter(seed: int, ends_scan: boo
             i += 1
     env = run(lines, scans=scans, while_ends_scan=ends_scan)
     assert {n: env.get("P", n) for n in v} == v, lines
+
+
+# ------------------------------------------------------------ the structured scan against the interpreter
+
+
+def _nested_program(rng: random.Random, depth: int = 0) -> list[str]:
+    """Random statements with nested IF/ELSE blocks, P/Q/I/M writes, CMD and SEND, no WHILE."""
+    out: list[str] = []
+    for _ in range(rng.randint(1, 4)):
+        r = rng.random()
+        a, b = rng.randint(1, 3), rng.randint(1, 3)
+        kind = rng.choice("PPQIM")
+        n = {"P": a, "Q": a, "I": 900 + a, "M": 10 + a}[kind]
+        if r < 0.45:
+            op = rng.choice(["+", "-", "*", "/", "%", "&"])
+            out.append(f"{kind}{n}=P{b}{op}Q{a}+M1{b}")
+        elif r < 0.55:
+            out.append(rng.choice(['CMD"#1K"', 'SEND"HI"']))
+        elif r < 0.6:
+            out.append(f"{kind}{n}=1/P{b}")  # may divide by zero: the scan's fault
+        elif depth < 3:
+            out.append(f"IF (P{a}<Q{b} AND M1{a}!=0 OR P{b}=1)")
+            out += _nested_program(rng, depth + 1)
+            if rng.random() < 0.6:
+                out.append("ELSE")
+                out += _nested_program(rng, depth + 1)
+            out.append("ENDIF")
+    return out
+
+
+def _one_scan(scan, env: DictEnv) -> tuple[str, int]:  # type: ignore[no-untyped-def]
+    try:
+        return "ok", scan(env)
+    except ArithmeticError as e:
+        return type(e).__name__, -1
+
+
+@given(st.integers(0, 2**32 - 1))
+@settings(max_examples=150, deadline=None)
+def test_the_structured_scan_does_what_the_interpreter_does(seed: int) -> None:
+    rng = random.Random(seed)
+    lines = _nested_program(rng)
+    prog = compile_program(lines)
+    assert prog.structured is not None, lines
+    defs = {11: rng.choice(["X:$C000,0,8,S", "Y:$C001,4,12,U", "D:$0028"]), 12: rng.choice(["Y:$C001,4,12,U", "D:$0029"]), 13: "X:$C002,0,24,S"}
+    envs = []
+    for _ in range(2):
+        env = DictEnv()
+        for k, text in defs.items():
+            env.define(k, text)
+        envs.append(env)
+    seeds = [rng.uniform(-3, 3) for _ in range(6)]
+    for e in envs:
+        for i, x in enumerate(seeds[:3], 1):
+            e.set("P", i, float(round(x)))
+            e.set("Q", i, x)
+    for _ in range(4):
+        got = _one_scan(prog.scan, envs[0])
+        want = _one_scan(prog.interpret, envs[1])
+        assert got == want, lines
+        assert envs[0].vars == envs[1].vars and envs[0].memory == envs[1].memory, lines
+        assert envs[0].commands == envs[1].commands and envs[0].sent == envs[1].sent, lines
+
+
+def test_a_program_with_while_or_over_budget_is_interpreted() -> None:
+    assert compile_program(["WHILE (P1<3)", "P1=P1+1", "ENDWHILE"]).structured is None
+    assert compile_program(["P1=P1+1"] * 5, budget=4).structured is None
+    prog = compile_program(["P1=P1+1"] * 5, budget=4)
+    with pytest.raises(PlcWatchdogError):
+        prog.scan(DictEnv())
+
+
+def test_a_write_of_no_pmac_number_is_the_scans_fault_in_both_forms() -> None:
+    huge = "*".join(["1000000000"] * 40)  # 1e360: inf in a double
+    for lines in ([f"P1={huge}"], ["IF (P2=0)", f"M5={huge}", "ENDIF"], ["WHILE (P3<1)", "P3=1", f"Q1={huge}", "ENDWHILE"]):
+        prog = compile_program(lines)
+        with pytest.raises(PlcMathError, match="not a number the PMAC holds"):
+            prog.scan(DictEnv())

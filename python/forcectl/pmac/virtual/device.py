@@ -52,6 +52,12 @@ LINE_BUFFER_CHARS = 255
 #: How many traffic records a virtual PMAC keeps (:attr:`VirtualPmac.traffic`).
 TRAFFIC_KEPT = 100_000
 
+#: Advances kept for gathering before they are sampled. They are sampled
+#: when something they are sampled with changes (an I-variable, the gather
+#: set-up, the open memory's room, a reset) or before ``LIST GATHER``; this
+#: bounds what is kept in between (a PLC's run keeps one a servo cycle).
+_GATHER_KEEP = 4096
+
 
 class _Clock:
     """Virtual-PMAC time: the wall clock, or advanced by the link (lockstep)."""
@@ -171,7 +177,8 @@ class VirtualPmac(Registers, Variables, Gathering, Plcs):
         self._gather_raw: dict[str, list[np.ndarray]] = {}
         self._gather_samples = 0
         self._gather_phase = 0
-        self._gather_pending: list[dict[str, np.ndarray]] = []
+        self._gather_pending: list[tuple[Any, tuple[int, ...]]] = []
+        self._gather_keys: list[tuple[str, int]] = []
         self._pre_jog: dict[int, float] = {}
 
     def _snapshot(self) -> dict[str, Any]:
@@ -180,6 +187,7 @@ class VirtualPmac(Registers, Variables, Gathering, Plcs):
         )
 
     def _restore(self, snap: dict[str, Any]) -> None:
+        self._gather_flush()  # the ticks run before the reset were gathered
         for k, v in copy.deepcopy(snap).items():
             setattr(self, k, v)
         self.plc_enabled = set()
@@ -262,15 +270,20 @@ class VirtualPmac(Registers, Variables, Gathering, Plcs):
                 if self.axis is not axis:
                     return  # a PLC's CMD reset the card
         finally:
-            self._gather_flush()
+            if len(self._gather_pending) >= _GATHER_KEEP:
+                self._gather_flush()
 
     def _advance(self, n: int) -> None:
         if n <= 0:
             return
         if self._gathering:
-            cols = self.axis.advance(n, True)
-            assert cols is not None
-            self._gather_pending.append(cols)  # sampled at the flush (Gathering)
+            if n == 1:  # one real-time interrupt: its record, not a dict of columns
+                self.axis.advance(1, False)
+                self._gather_keep(self._last_tick())
+            else:
+                cols = self.axis.advance(n, True)
+                assert cols is not None
+                self._gather_keep(cols)  # sampled at the flush (Gathering)
         else:
             self.axis.advance(n, False)
 

@@ -3,10 +3,12 @@
 The sources are decoded from I20/I21..I44 when gathering is set up; every
 servo tick run while gathering samples them (every I19 ticks) from the
 servo's tick columns, until the buffer reserved by ``DEFINE GATHER`` (or
-the open memory) is full. While PLCs run the servo advances in short
-chunks; their columns are kept and sampled together at the end of the
-advance (:meth:`Gathering._gather_flush`), or before a PLC writes a plain
-memory word, so every tick samples the memory it had.
+the open memory) is full. While PLCs run the servo advances one real-time
+interrupt at a time; each advance is kept (its columns, or the one tick's
+record) with the plain memory words the sources name as they were during
+it, and all are sampled together at the end of the advance
+(:meth:`Gathering._gather_flush`): so every tick samples the memory it
+had, although a PLC writes a gathered word every scan.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 from .. import protocol as p
 from .faults import ERR_NO_ROOM, VirtualPmacError
-from .registers import REGISTER_COLUMNS
+from .registers import REGISTER_COLUMNS, memory_column
 
 __all__ = ["Gathering"]
 
@@ -33,7 +35,9 @@ class Gathering:
     _gather_raw: dict[str, list[np.ndarray]]
     _gather_samples: int
     _gather_phase: int
-    _gather_pending: list[dict[str, np.ndarray]]
+    _gather_pending: list[tuple[Any, tuple[int, ...]]]
+    _gather_keys: list[tuple[str, int]]
+    memory: dict[tuple[str, int], int]
 
     if TYPE_CHECKING:
 
@@ -41,13 +45,43 @@ class Gathering:
 
         def _open_memory_free(self) -> int: ...
 
+    def _gather_keep(self, ticks: Any) -> None:
+        """Keep an advance's ticks for the flush: columns (a dict) or one tick's record."""
+        mem = self.memory
+        self._gather_pending.append((ticks, tuple(mem.get(k, 0) for k in self._gather_keys)))
+
     def _gather_flush(self) -> None:
-        """Sample the servo columns kept since the last flush."""
+        """Sample the servo ticks kept since the last flush."""
         pending = self._gather_pending
         if not pending:
             return
-        cols = pending[0] if len(pending) == 1 else {k: np.concatenate([c[k] for c in pending]) for k in REGISTER_COLUMNS}
+        parts: list[dict[str, Any]] = []
+        records: list[Any] = []
+        record_memory: list[tuple[int, ...]] = []
+        keys = self._gather_keys
+
+        def records_part() -> None:
+            if records:
+                part: dict[str, Any] = {k: np.array([getattr(r, k) for r in records]) for k in REGISTER_COLUMNS}
+                words = np.array(record_memory, dtype=np.int64).reshape(len(records), len(keys))
+                part.update({memory_column(*key): words[:, j] for j, key in enumerate(keys)})
+                parts.append(part)
+                records.clear()
+                record_memory.clear()
+
+        for ticks, memory in pending:
+            if isinstance(ticks, dict):
+                records_part()
+                n = len(ticks["time_s"])
+                part = {k: ticks[k] for k in REGISTER_COLUMNS}
+                part.update({memory_column(*key): np.full(n, memory[j], dtype=np.int64) for j, key in enumerate(keys)})
+                parts.append(part)
+            else:
+                records.append(ticks)
+                record_memory.append(memory)
+        records_part()
         pending.clear()
+        cols = parts[0] if len(parts) == 1 else {k: np.concatenate([c[k] for c in parts]) for k in parts[0]}
         self._gather_take(cols)
 
     def _gather_take(self, cols: dict[str, np.ndarray]) -> None:
@@ -85,6 +119,7 @@ class Gathering:
                 # raw words: unsigned 24-bit X/Y, signed 48-bit D
                 signed = kind in (p.GatherKind.D, p.GatherKind.L)
                 self._gather_sources.append(p.GatherSource(f"I{21 + bit}", kind, address, signed=signed))
+        self._gather_keys = [(s.kind.name, s.address) for s in self._gather_sources]
         self._gather_raw = {}
         self._gather_samples = 0
         self._gather_phase = 0
@@ -119,6 +154,7 @@ class Gathering:
         self._gathering = False
         self._gather_words = None
         self._gather_sources = []
+        self._gather_keys = []
         self._gather_raw = {}
         self._gather_samples = 0
 

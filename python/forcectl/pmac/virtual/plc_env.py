@@ -35,7 +35,7 @@ from typing import Protocol
 
 from .faults import VirtualPmacError
 from .interpreter import Device, Interpreter
-from .plc_lang import PlcMathError
+from .plc_lang import Accessors
 
 __all__ = ["DeviceEnv"]
 
@@ -85,18 +85,14 @@ class DeviceEnv:
         return dev.ivars.get(n, 0.0)
 
     def set(self, kind: str, n: int, value: float) -> None:
-        """Write variable ``kind``\\ ``n`` as the PLC's statement does.
+        """Write variable ``kind``\\ ``n`` as the PLC's statement does (the statement checked the value: :func:`~.plc_lang.finite`).
 
         Raises
         ------
         VirtualPmacError
             For an I-variable write the card refuses (a gain out of range:
             the scan's fault, see :meth:`Plcs._scan`).
-        PlcMathError
-            For an infinite or NaN value.
         """
-        if value - value != 0.0:  # inf or NaN: no PMAC value
-            raise PlcMathError(f"{kind}{n} = {value}: not a number the PMAC holds")
         dev = self.dev
         if kind == "P":
             dev.pvars[n] = value
@@ -106,6 +102,23 @@ class DeviceEnv:
             dev.qvars[n] = value
         else:
             dev.set_variable("I", n, value)
+
+    def accessors(self) -> Accessors:
+        """The card's own variables for a structured scan (:func:`~.plc_lang.accessors`).
+
+        P, Q and I are the card's dicts now (a reset replaces them: a scan
+        takes them again after each CMD); the I write goes through
+        :meth:`set_variable`, the M-variables through their definitions.
+        """
+        dev = self.dev
+
+        def set_i(n: int, value: float) -> None:
+            dev.set_variable("I", n, value)
+
+        def set_m(n: int, value: float) -> None:
+            dev._m_write(n, value, servo_cycle=True)
+
+        return dev.pvars, dev.qvars, dev.ivars, set_i, dev._m_read, set_m
 
     def cmd(self, text: str) -> None:
         """Run ``text`` as a command line (replies dropped, errors do not stop the PLC)."""

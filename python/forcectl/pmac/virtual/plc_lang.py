@@ -57,14 +57,16 @@ Not found in the manual excerpts available (so parameters, not constants):
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 from forcectl.pmac.protocol import plc as p
 from forcectl.pmac.protocol.variables import MDefinition
 
 __all__ = [
+    "Compiler",
     "DictEnv",
     "PlcEnv",
     "PlcError",
@@ -72,6 +74,7 @@ __all__ = [
     "PlcWatchdogError",
     "Program",
     "compile_program",
+    "finite",
 ]
 
 #: Error codes (pmac-protocol.md §5).
@@ -361,6 +364,54 @@ class _Parser:
 
 _ASSIGN, _JUMP_FALSE, _JUMP, _ENDWHILE = 0, 1, 2, 3
 
+#: A variable read in generated source, ``_g('P',105)``.
+_READ = re.compile(r"_g\('([IPQM])',(\d+)\)")
+#: The same read in a structured scan function: P and Q straight from their mappings.
+_FAST_READ = {"P": r"_P.get(\2,0.0)", "Q": r"_Q.get(\2,0.0)", "I": r"_I.get(\2,0.0)", "M": r"_gM(\2)"}
+
+
+def finite(kind: str, n: int, value: float) -> float:
+    """``value`` for a statement's write to ``kind``\\ ``n``: a number the PMAC holds.
+
+    Raises
+    ------
+    PlcMathError
+        For an infinite or NaN value (no PMAC value: the scan's fault).
+    """
+    if value - value != 0.0:  # inf or NaN
+        raise PlcMathError(f"{kind}{n} = {value}: not a number the PMAC holds")
+    return value
+
+
+class _Via:
+    """A mapping face of a :class:`PlcEnv` for one kind of variable (the structured scan's P/Q/I)."""
+
+    __slots__ = ("env", "kind")
+
+    def __init__(self, env: PlcEnv, kind: str) -> None:
+        self.env, self.kind = env, kind
+
+    def get(self, n: int, default: float) -> float:
+        return self.env.get(self.kind, n)
+
+    def __setitem__(self, n: int, value: float) -> None:
+        self.env.set(self.kind, n, value)
+
+
+#: What a structured scan reads and writes through: P, Q, I mappings (``.get(n, 0.0)``,
+#: P and Q also ``[n] = v``), the I write, the M read and the M write.
+Accessors = tuple[Any, Any, Any, Callable[[int, float], None], Callable[[int], float], Callable[[int, float], None]]
+
+
+def accessors(env: PlcEnv) -> Accessors:
+    """The accessors of ``env``: its own (``env.accessors()``) or faces of its get/set."""
+    own = getattr(env, "accessors", None)
+    if own is not None:
+        got: Accessors = own()
+        return got
+    return (_Via(env, "P"), _Via(env, "Q"), _Via(env, "I"),
+            lambda n, v: env.set("I", n, v), lambda n: env.get("M", n), lambda n, v: env.set("M", n, v))
+
 
 @dataclass
 class Program:
@@ -378,6 +429,13 @@ class Program:
         repeats within the scan (then only the budget stops a runaway).
     budget : int
         Operations allowed in one scan before :class:`PlcWatchdogError`.
+    structured : callable or None
+        The whole scan as one Python function (internal): a program with no
+        WHILE and no more operations than ``budget`` runs as straight-line
+        code with its IF/ELSE blocks, which cannot resume mid-program or
+        reach the budget; the same operations in the same order, counted the
+        same, as the ``ops`` interpreter (``tests/test_plc_lang.py`` holds
+        the two to each other).
     """
 
     lines: list[str]
@@ -385,9 +443,31 @@ class Program:
     while_ends_scan: bool
     budget: int
     pc: int = 0
+    structured: Callable[..., int] | None = None
 
     def scan(self, env: PlcEnv) -> int:
         """Run one scan.
+
+        Parameters
+        ----------
+        env : PlcEnv
+
+        Returns
+        -------
+        int
+            Operations executed in this scan.
+
+        Raises
+        ------
+        PlcWatchdogError
+            When the scan exceeds ``budget`` operations.
+        """
+        if self.structured is not None:
+            return self.structured(lambda: accessors(env), env.cmd, env.send)
+        return self.interpret(env)
+
+    def interpret(self, env: PlcEnv) -> int:
+        """Run one scan operation by operation (what :meth:`scan` does for a program with WHILE).
 
         Parameters
         ----------
@@ -429,6 +509,181 @@ class Program:
         return count
 
 
+#: One parsed statement: (what, kind or call, number, source): "set", "if", "while",
+#: "else", "endif", "endwhile", "call" (CMD c / SEND sd).
+_Item = tuple[str, str, int, str]
+
+
+class Compiler:
+    """A PLC program compiled line by line, as the card checks each line entered.
+
+    :meth:`add` parses one line and takes it only if the whole line is
+    valid (so a rejected line leaves the compiler as it was); :meth:`program`
+    gives the compiled :class:`Program`. Entering n lines costs n line
+    compilations, not n whole programs.
+
+    Parameters
+    ----------
+    degrees, approx_tolerance
+        As :func:`compile_program`.
+    """
+
+    def __init__(self, *, degrees: bool = True, approx_tolerance: float | None = None) -> None:
+        self.degrees = degrees
+        self.approx_tolerance = approx_tolerance
+        self.lines: list[str] = []
+        self.items: list[tuple[int, _Item]] = []
+        self._open: list[tuple[str, int]] = []  # (IF|ELSE|WHILE, line)
+
+    def add(self, text: str) -> None:
+        """Compile one more line.
+
+        Raises
+        ------
+        PlcError
+            ERR003 for syntax the PMAC rejects, ERR009 for an ELSE/ENDIF/ENDWHILE
+            without its IF/WHILE; the line is not taken.
+        ValueError
+            For ``~``/``!~`` without ``approx_tolerance``; the line is not taken.
+        """
+        ln = len(self.lines)
+        ps = _Parser(_tokenize(text, ln), ln, self.degrees, self.approx_tolerance)
+        items: list[_Item] = []
+        opened = list(self._open)
+        while ps.peek() is not None:
+            kind, tok = ps.take()
+            if kind == "var":
+                if (t := ps.peek()) is not None and t[1] == "(":
+                    raise ps.err("indirect addressing is not supported")
+                ps.expect("=")
+                items.append(("set", tok[0], int(tok[1:]), ps.expr()))
+            elif tok in ("IF", "WHILE"):
+                cond = ps.condition()
+                if ps.peek() is not None:
+                    raise ps.err(f"a PLC takes no statement after {tok} on the same line")
+                opened.append((tok, ln))
+                items.append((tok.lower(), "", 0, cond))
+            elif tok == "ELSE":
+                if not opened or opened[-1][0] != "IF":
+                    raise PlcError(ERR_STRUCTURE, ln, "ELSE without IF")
+                opened[-1] = ("ELSE", ln)
+                items.append(("else", "", 0, ""))
+            elif tok in ("ENDIF", "ENDI"):
+                if not opened or opened[-1][0] not in ("IF", "ELSE"):
+                    raise PlcError(ERR_STRUCTURE, ln, "ENDIF without IF")
+                opened.pop()
+                items.append(("endif", "", 0, ""))
+            elif tok in ("ENDWHILE", "ENDW"):
+                if not opened or opened[-1][0] != "WHILE":
+                    raise PlcError(ERR_STRUCTURE, ln, "ENDWHILE without WHILE")
+                opened.pop()
+                items.append(("endwhile", "", 0, ""))
+            elif tok in ("CMD", "SEND"):
+                k, st = ps.take()
+                if k != "str":
+                    raise ps.err(f"{tok} needs a quoted string")
+                items.append(("call", "c" if tok == "CMD" else "sd", 0, repr(st[1:-1])))
+            else:
+                raise ps.err(f"{tok!r} cannot start a statement")
+        self.lines.append(text)
+        self.items.extend((ln, it) for it in items)
+        self._open = opened
+
+    def program(self, *, while_ends_scan: bool = True, budget: int = 100_000) -> Program:
+        """The compiled program.
+
+        Raises
+        ------
+        PlcError
+            ERR016 for an IF/WHILE never closed.
+        """
+        if self._open:
+            what, ln = self._open[-1]
+            raise PlcError(ERR_BAD_STRUCTURE_RUN, ln, f"{what} never closed")
+        ns: dict[str, object] = {"_m": math, "_band": band, "_bor": bor, "_bxor": bxor, "_div": div,
+                                 "_mod": mod, "_rad": math.radians, "_deg": math.degrees, "_f": finite}
+
+        def lam(src: str, args: str) -> Callable[..., object]:
+            fn = eval(compile(f"lambda {args}: {src}", "<plc>", "eval"), ns)  # noqa: S307 - generated code
+            assert callable(fn)
+            return fn  # type: ignore[no-any-return]
+
+        ops: list[tuple[int, Callable[..., object] | None, int]] = []
+        stack: list[int] = []  # op index of the open IF/ELSE/WHILE
+        for _, (what, kind, n, src) in self.items:
+            if what == "set":
+                ops.append((_ASSIGN, lam(f"s({kind!r},{n},_f({kind!r},{n},{src}))", "_g,s,c,sd"), 0))
+            elif what == "call":
+                ops.append((_ASSIGN, lam(f"{kind}({src})", "_g,s,c,sd"), 0))
+            elif what in ("if", "while"):
+                stack.append(len(ops))
+                ops.append((_JUMP_FALSE, lam(src, "_g"), -1))
+            elif what == "else":
+                at = stack.pop()
+                stack.append(len(ops))
+                ops.append((_JUMP, None, -1))
+                ops[at] = (ops[at][0], ops[at][1], len(ops))
+            elif what == "endif":
+                at = stack.pop()
+                ops[at] = (ops[at][0], ops[at][1], len(ops))
+            else:  # endwhile
+                at = stack.pop()
+                ops.append((_ENDWHILE, None, at))
+                ops[at] = (ops[at][0], ops[at][1], len(ops))
+        structured = None
+        if len(ops) <= budget and not any(it[0] == "while" for _, it in self.items):
+            structured = self._structured(ns)
+        return Program(list(self.lines), ops, while_ends_scan, budget, structured=structured)
+
+    def _structured(self, ns: dict[str, object]) -> Callable[..., int]:
+        """The scan as one function of (accessors, CMD, SEND): IF/ELSE as Python blocks.
+
+        Each operation adds one to the count where the interpreter does: a
+        statement, an IF's condition, the jump at an ELSE when the IF's
+        block ran into it. After a CMD the accessors are taken again (a
+        command may reset the card and its variables).
+        """
+        body = ["def _scan(_acc,c,sd):", " _P,_Q,_I,_sI,_gM,_sM=_acc()", " n=0"]
+        depth = 1
+
+        def put(line: str) -> None:
+            body.append(" " * depth + line)
+
+        def fast(src: str) -> str:
+            return _READ.sub(lambda m: m.expand(_FAST_READ[m.group(1)]), src)
+
+        for _, (what, kind, n, src) in self.items:
+            if what == "set":
+                put("n+=1")
+                put(f"_v={fast(src)}")
+                put(f"if _v-_v!=0.0: _f({kind!r},{n},_v)")
+                put({"P": f"_P[{n}]=_v", "Q": f"_Q[{n}]=_v", "I": f"_sI({n},_v)", "M": f"_sM({n},_v)"}[kind])
+            elif what == "call":
+                put("n+=1")
+                put(f"{kind}({src})")
+                if kind == "c":
+                    put("_P,_Q,_I,_sI,_gM,_sM=_acc()")
+            elif what == "if":
+                put("n+=1")
+                put(f"if {fast(src)}:")
+                depth += 1
+                put("pass")
+            elif what == "else":
+                put("n+=1")
+                depth -= 1
+                put("else:")
+                depth += 1
+                put("pass")
+            else:  # endif
+                depth -= 1
+        body.append(" return n")
+        code: dict[str, object] = {}
+        exec(compile("\n".join(body), "<plc>", "exec"), ns, code)  # noqa: S102 - generated code
+        fn = code["_scan"]
+        assert callable(fn)
+        return fn
+
+
 def compile_program(
     lines: list[str],
     *,
@@ -462,63 +717,7 @@ def compile_program(
         ERR003 for syntax the PMAC rejects, ERR009 for an ELSE/ENDIF/ENDWHILE
         without its IF/WHILE, ERR016 for an IF/WHILE never closed.
     """
-    ns: dict[str, object] = {"_m": math, "_band": band, "_bor": bor, "_bxor": bxor, "_div": div,
-                             "_mod": mod, "_rad": math.radians, "_deg": math.degrees}
-    ops: list[tuple[int, Callable[..., object] | None, int]] = []
-    stack: list[tuple[str, int, int]] = []  # (IF|ELSE|WHILE, op index, line)
-    fixups: dict[int, int] = {}
-
-    def lam(src: str, args: str) -> Callable[..., object]:
-        fn = eval(compile(f"lambda {args}: {src}", "<plc>", "eval"), ns)  # noqa: S307 - generated code
-        assert callable(fn)
-        return fn  # type: ignore[no-any-return]
-
-    for ln, text in enumerate(lines):
-        ps = _Parser(_tokenize(text, ln), ln, degrees, approx_tolerance)
-        while ps.peek() is not None:
-            kind, tok = ps.take()
-            if kind == "var":
-                if (t := ps.peek()) is not None and t[1] == "(":
-                    raise ps.err("indirect addressing is not supported")
-                ps.expect("=")
-                e = ps.expr()
-                ops.append((_ASSIGN, lam(f"s({tok[0]!r},{int(tok[1:])},{e})", "_g,s,c,sd"), 0))
-            elif tok in ("IF", "WHILE"):
-                cond = ps.condition()
-                if ps.peek() is not None:
-                    raise ps.err(f"a PLC takes no statement after {tok} on the same line")
-                stack.append((tok, len(ops), ln))
-                ops.append((_JUMP_FALSE, lam(cond, "_g"), -1))
-            elif tok == "ELSE":
-                if not stack or stack[-1][0] != "IF":
-                    raise PlcError(ERR_STRUCTURE, ln, "ELSE without IF")
-                _, at, _ = stack.pop()
-                stack.append(("ELSE", len(ops), ln))
-                ops.append((_JUMP, None, -1))
-                fixups[at] = len(ops)
-            elif tok in ("ENDIF", "ENDI"):
-                if not stack or stack[-1][0] not in ("IF", "ELSE"):
-                    raise PlcError(ERR_STRUCTURE, ln, "ENDIF without IF")
-                _, at, _ = stack.pop()
-                fixups[at] = len(ops)
-            elif tok in ("ENDWHILE", "ENDW"):
-                if not stack or stack[-1][0] != "WHILE":
-                    raise PlcError(ERR_STRUCTURE, ln, "ENDWHILE without WHILE")
-                _, at, _ = stack.pop()
-                ops.append((_ENDWHILE, None, at))
-                fixups[at] = len(ops)
-            elif tok in ("CMD", "SEND"):
-                k, st = ps.take()
-                if k != "str":
-                    raise ps.err(f"{tok} needs a quoted string")
-                call = "c" if tok == "CMD" else "sd"
-                ops.append((_ASSIGN, lam(f"{call}({st[1:-1]!r})", "_g,s,c,sd"), 0))
-            else:
-                raise ps.err(f"{tok!r} cannot start a statement")
-    if stack:
-        what, _, ln = stack[-1]
-        raise PlcError(ERR_BAD_STRUCTURE_RUN, ln, f"{what} never closed")
-    for at, target in fixups.items():
-        op_kind, op_fn, _ = ops[at]
-        ops[at] = (op_kind, op_fn, target)
-    return Program(list(lines), ops, while_ends_scan, budget)
+    comp = Compiler(degrees=degrees, approx_tolerance=approx_tolerance)
+    for text in lines:
+        comp.add(text)
+    return comp.program(while_ends_scan=while_ends_scan, budget=budget)

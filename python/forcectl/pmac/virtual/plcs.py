@@ -53,7 +53,7 @@ from typing import TYPE_CHECKING
 from .. import protocol as p
 from .faults import VirtualPmacError
 from .plc_env import DeviceEnv
-from .plc_lang import ERR_BAD_STRUCTURE_RUN, PlcError, PlcWatchdogError, Program, compile_program
+from .plc_lang import Compiler, PlcError, PlcWatchdogError, Program, compile_program
 
 if TYPE_CHECKING:
     from ... import _native
@@ -112,12 +112,15 @@ class Plcs:
 
         def _store_plc_line(self, line: str) -> None: ...
 
+        def _gather_flush(self) -> None: ...
+
         def _scaling(self) -> PmacScaling: ...
 
     def _plc_runtime_reset(self) -> None:
         """Forget compiled programs and PLC run state (power-up, ``$$$``)."""
         self._plc_programs: dict[int, tuple[bool, Program]] = {}
         self._plc_envs: dict[int, DeviceEnv] = {}
+        self._plc_entry: tuple[int, Compiler] | None = None
         self._plc_bg_next = 1
         self.plc_sent = []
         self.plc_command_errors = []
@@ -152,14 +155,27 @@ class Plcs:
         return prog
 
     def _enter_plc_line(self, line: str) -> None:
-        """A line for the open buffer: checked as the card compiles it, then stored."""
+        """A line for the open buffer: checked as the card compiles it, then stored.
+
+        The buffer's lines so far stay compiled in a :class:`Compiler`, so
+        each line entered is compiled once (an open block is fine until
+        ENABLE: ERR016 is the program's, not the line's).
+        """
         n = self._open_plc
         assert n is not None
+        stored = self.plc[n]
+        entry = self._plc_entry
+        if entry is None or entry[0] != n or entry[1].lines != stored:
+            comp = Compiler(degrees=True, approx_tolerance=self.plc_approx_tolerance)
+            for text in stored:
+                comp.add(text)  # stored lines passed this check when they were entered
+            entry = self._plc_entry = (n, comp)
         try:
-            self._compile([*self.plc[n], line], n, True)
+            entry[1].add(line)
         except PlcError as e:
-            if e.code != ERR_BAD_STRUCTURE_RUN:  # an open block is fine until ENABLE
-                raise VirtualPmacError(int(e.code[3:]), f"PLC {n}: {e}") from None
+            raise VirtualPmacError(int(e.code[3:]), f"PLC {n}: {e}") from None
+        except ValueError as e:  # ~ without a documented tolerance
+            raise VirtualPmacError(3, f"PLC {n}: {PlcError('ERR003', len(stored), str(e))}") from None
         self._store_plc_line(line)
         self._plc_programs.pop(n, None)
 
@@ -220,6 +236,7 @@ class Plcs:
         self._open_plc = n
         self.plc.setdefault(n, [])
         if clear:
+            self._gather_flush()  # the open memory's room changes
             self.plc[n] = []
             self._plc_programs.pop(n, None)
 
@@ -236,6 +253,7 @@ class Plcs:
         """``CLEAR``: erase the buffer open for entry (ERR005 if none is)."""
         if self._open_plc is None:
             raise VirtualPmacError(5)
+        self._gather_flush()  # the open memory's room changes
         self.plc[self._open_plc] = []
         self._plc_programs.pop(self._open_plc, None)
 

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from ...config import Rig
     from ..servo import PmacScaling
 
-__all__ = ["OPEN_MEMORY_WORDS", "REGISTER_COLUMNS", "Registers"]
+__all__ = ["OPEN_MEMORY_WORDS", "REGISTER_COLUMNS", "Registers", "memory_column"]
 
 #: The servo's tick columns the register map reads (:meth:`Registers._register`).
 REGISTER_COLUMNS = (
@@ -43,6 +43,11 @@ REGISTER_COLUMNS = (
     "velocity_mm_s",
     "following_error_mm",
 )
+
+def memory_column(kind: str, address: int) -> str:
+    """The name of a plain memory word's column in a gather flush (its value at each tick)."""
+    return f"memory {kind}:{address:X}"
+
 
 #: Long words of buffer storage, shared by the PLC programs and the gather buffer.
 #:
@@ -124,7 +129,9 @@ class Registers:
         elif key == ("D", mem.virtual_following_error_address(m)):
             v = np.rint(sc.position_register(np.asarray(c["following_error_mm"]), ix08)).astype(np.int64)
         else:
-            v = np.full(n, self.memory.get(key, 0), dtype=np.int64)
+            # plain memory: as it was at each tick (kept with the ticks), else as it is
+            kept = c.get(memory_column(kind, address))
+            v = kept if kept is not None else np.full(n, self.memory.get(key, 0), dtype=np.int64)
         return v & 0xFFFFFF if kind in ("X", "Y") else v
 
     def _gap_address(self) -> tuple[str, int] | None:
@@ -230,7 +237,7 @@ class Registers:
         self._memory_write(kind, address, raw)
 
     def _memory_write(self, kind: str, address: int, raw: int) -> None:
-        self._gather_flush()  # the ticks run so far sample the word as it was
+        # the ticks kept for gathering carry the words they sample as they were
         self.memory[(kind, address)] = raw
 
     def _m_definition_now(self, n: int) -> p.MDefinition | None:
@@ -284,5 +291,6 @@ class Registers:
         assert self._open_plc is not None
         if _plc_line_words(line) > self._open_memory_free():
             raise VirtualPmacError(ERR_NO_ROOM, f"no room in open memory for PLC {self._open_plc}")
+        self._gather_flush()  # the open memory's room changes
         self.plc[self._open_plc].append(line)
 

@@ -78,6 +78,8 @@ class Variables:
 
         def _retune(self) -> None: ...
 
+        def _gather_flush(self) -> None: ...
+
     def default_ivar(self, n: int) -> float:
         """Get the factory default of In (``In=*``)."""
         if n < 100:
@@ -126,7 +128,9 @@ class Variables:
         if letter == "M":
             self._m_write(n, value)
             return
-        # I-variables: integer ones roll over, motor servo ones retune
+        # I-variables: integer ones roll over, motor servo ones retune; the
+        # ticks kept for gathering are sampled first with the values they ran with
+        self._gather_flush()
         if n < 100:
             if n in _ROLL:
                 value = float(int(value) % _ROLL[n])
