@@ -168,7 +168,7 @@ class VirtualPmac(Registers, Variables, Gathering, Plcs):
         self.plc: dict[int, list[str]] = {}
         self.plc_enabled: set[int] = set()
         self._open_plc: int | None = None
-        self._mnorm: dict[int, tuple[p.MDefinition, p.MDefinition]] = {}
+        self._maccess = {}
         self._plc_runtime_reset()
         self.feedrate = 100.0
         self._gather_words: int | None = None

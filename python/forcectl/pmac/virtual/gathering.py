@@ -48,7 +48,7 @@ class Gathering:
     def _gather_keep(self, ticks: Any) -> None:
         """Keep an advance's ticks for the flush: columns (a dict) or one tick's record."""
         mem = self.memory
-        self._gather_pending.append((ticks, tuple(mem.get(k, 0) for k in self._gather_keys)))
+        self._gather_pending.append((ticks, tuple([mem.get(k, 0) for k in self._gather_keys])))
 
     def _gather_flush(self) -> None:
         """Sample the servo ticks kept since the last flush."""

@@ -65,13 +65,21 @@ class DeviceEnv:
         The PLC's number (0..31): its CMD addressing and SEND records.
     """
 
-    __slots__ = ("dev", "plc", "motor", "cs")
+    __slots__ = ("dev", "plc", "motor", "cs", "_set_i", "_set_m")
 
     def __init__(self, dev: Card, plc: int) -> None:
         self.dev = dev
         self.plc = plc
         self.motor = 1
         self.cs = 1
+
+        def set_i(n: int, value: float) -> None:
+            dev.set_variable("I", n, value)
+
+        def set_m(n: int, value: float) -> None:
+            dev._m_write(n, value, servo_cycle=True)
+
+        self._set_i, self._set_m = set_i, set_m
 
     def get(self, kind: str, n: int) -> float:
         """Get variable ``kind``\\ ``n`` (I, P, Q or M)."""
@@ -111,14 +119,7 @@ class DeviceEnv:
         :meth:`set_variable`, the M-variables through their definitions.
         """
         dev = self.dev
-
-        def set_i(n: int, value: float) -> None:
-            dev.set_variable("I", n, value)
-
-        def set_m(n: int, value: float) -> None:
-            dev._m_write(n, value, servo_cycle=True)
-
-        return dev.pvars, dev.qvars, dev.ivars, set_i, dev._m_read, set_m
+        return dev.pvars, dev.qvars, dev.ivars, self._set_i, dev._m_read, self._set_m
 
     def cmd(self, text: str) -> None:
         """Run ``text`` as a command line (replies dropped, errors do not stop the PLC)."""

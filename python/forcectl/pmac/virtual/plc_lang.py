@@ -463,7 +463,8 @@ class Program:
             When the scan exceeds ``budget`` operations.
         """
         if self.structured is not None:
-            return self.structured(lambda: accessors(env), env.cmd, env.send)
+            own = getattr(env, "accessors", None)
+            return self.structured(own if own is not None else lambda: accessors(env), env.cmd, env.send)
         return self.interpret(env)
 
     def interpret(self, env: PlcEnv) -> int:
@@ -603,12 +604,13 @@ class Compiler:
         ns: dict[str, object] = {"_m": math, "_band": band, "_bor": bor, "_bxor": bxor, "_div": div,
                                  "_mod": mod, "_rad": math.radians, "_deg": math.degrees, "_f": finite}
 
-        def lam(src: str, args: str) -> Callable[..., object]:
-            fn = eval(compile(f"lambda {args}: {src}", "<plc>", "eval"), ns)  # noqa: S307 - generated code
-            assert callable(fn)
-            return fn  # type: ignore[no-any-return]
+        lambdas: list[str] = []  # compiled together, once: the ops hold their indices until then
 
-        ops: list[tuple[int, Callable[..., object] | None, int]] = []
+        def lam(src: str, args: str) -> int:
+            lambdas.append(f"lambda {args}: {src}")
+            return len(lambdas) - 1
+
+        ops: list[tuple[int, int | None, int]] = []
         stack: list[int] = []  # op index of the open IF/ELSE/WHILE
         for _, (what, kind, n, src) in self.items:
             if what == "set":
@@ -630,10 +632,12 @@ class Compiler:
                 at = stack.pop()
                 ops.append((_ENDWHILE, None, at))
                 ops[at] = (ops[at][0], ops[at][1], len(ops))
+        fns = eval(compile(f"({','.join(lambdas)},)", "<plc>", "eval"), ns) if lambdas else ()  # noqa: S307 - generated code
+        compiled = [(kind, None if at is None else fns[at], target) for kind, at, target in ops]
         structured = None
         if len(ops) <= budget and not any(it[0] == "while" for _, it in self.items):
             structured = self._structured(ns)
-        return Program(list(self.lines), ops, while_ends_scan, budget, structured=structured)
+        return Program(list(self.lines), compiled, while_ends_scan, budget, structured=structured)
 
     def _structured(self, ns: dict[str, object]) -> Callable[..., int]:
         """The scan as one function of (accessors, CMD, SEND): IF/ELSE as Python blocks.

@@ -80,7 +80,7 @@ class Registers:
     ivars: dict[int, float]
     memory: dict[tuple[str, int], int]
     mvars_def: dict[int, p.MDefinition]
-    _mnorm: dict[int, tuple[p.MDefinition, p.MDefinition]]
+    _maccess: dict[int, tuple[p.MDefinition | None, Callable[[], float], Callable[[float, bool], None]]]
     plc: dict[int, list[str]]
     _open_plc: int | None
     _gather_words: int | None
@@ -185,6 +185,7 @@ class Registers:
         if gap is not None:
             gap_shift, _ = mem.adc_field(self.rig.displacement_sensor.adc_bits)
             self._now[gap] = lambda: int(last()["gap_code"]) << gap_shift
+        self._maccess = {}  # readers and writers over the new map
         self._commanded_key = ("D", regs.commanded_position)
         self._filter_output_key = ("X", mem.filter_output_address(m))
         self._pending_command: tuple[int, int] | None = None
@@ -240,40 +241,87 @@ class Registers:
         # the ticks kept for gathering carry the words they sample as they were
         self.memory[(kind, address)] = raw
 
-    def _m_definition_now(self, n: int) -> p.MDefinition | None:
-        """Mn's definition with the defaults filled in (None: no address; cached per definition)."""
+    def _m_access(self, n: int) -> tuple[p.MDefinition | None, Callable[[], float], Callable[[float, bool], None]]:
+        """Mn's reader and writer for its present definition (built once per definition).
+
+        An X/Y definition reads its bit field of the 24-bit word and writes
+        it into the word; a D definition reads the 48-bit word and writes the
+        value rounded to an integer; another kind is a plain word; no
+        definition (or ``*``) is the M-variable's own word. The registers the
+        servo owns read from the last tick and write through
+        :meth:`_write_register` (the commanded position, the filter output);
+        every other address is plain memory.
+        """
         d = self.mvars_def.get(n)
-        if d is None or d.kind == "*" or d.address is None:
-            return None
-        hit = self._mnorm.get(n)
+        hit = self._maccess.get(n)
         if hit is not None and hit[0] is d:
-            return hit[1]
-        norm = d.normalized()
-        self._mnorm[n] = (d, norm)
-        return norm
+            return hit
+        norm = None if d is None or d.kind == "*" or d.address is None else d.normalized()
+        reader: Callable[[], float]
+        writer: Callable[[float, bool], None]
+        if norm is None:
+            own = ("M", n)
+
+            def reader() -> float:
+                return float(self.memory.get(own, 0))
+
+            def writer(value: float, servo_cycle: bool) -> None:
+                self.memory[own] = int(round(value))
+
+        else:
+            assert norm.address is not None
+            kind, address = norm.kind, norm.address
+            key = (kind, address)
+            now = self._now.get(key)
+            servo_written = key in (self._commanded_key, self._filter_output_key)
+            if kind in ("X", "Y"):
+                field_of, with_field = norm.field_of, norm.with_field
+                if now is not None:
+
+                    def reader() -> float:
+                        return float(field_of(now() & 0xFFFFFF))
+
+                else:
+
+                    def reader() -> float:
+                        return float(field_of(self.memory.get(key, 0) & 0xFFFFFF))
+
+                def word(value: float) -> int:
+                    return with_field(self.memory.get(key, 0), value)
+
+            else:
+                if kind == "D" and now is not None:
+
+                    def reader() -> float:
+                        return float(now())
+
+                else:
+
+                    def reader() -> float:
+                        return float(self.memory.get(key, 0))
+
+                def word(value: float) -> int:
+                    return int(round(value))
+
+            if servo_written:
+
+                def writer(value: float, servo_cycle: bool) -> None:
+                    self._write_register(kind, address, word(value), servo_cycle=servo_cycle)
+
+            else:
+
+                def writer(value: float, servo_cycle: bool) -> None:
+                    self._memory_write(kind, address, word(value))
+
+        got = (d, reader, writer)
+        self._maccess[n] = got
+        return got
 
     def _m_read(self, n: int) -> float:
-        d = self._m_definition_now(n)
-        if d is None:
-            return float(self.memory.get(("M", n), 0))
-        assert d.address is not None
-        if d.kind in ("X", "Y"):
-            return float(d.field_of(self._register_now(d.kind, d.address)))
-        if d.kind == "D":
-            return float(self._register_now("D", d.address))
-        return float(self.memory.get((d.kind, d.address), 0))
+        return self._m_access(n)[1]()
 
     def _m_write(self, n: int, value: float, *, servo_cycle: bool = False) -> None:
-        d = self._m_definition_now(n)
-        if d is None:
-            self.memory[("M", n)] = int(round(value))
-            return
-        assert d.address is not None
-        if d.kind in ("X", "Y"):
-            word = d.with_field(self.memory.get((d.kind, d.address), 0), value)
-            self._write_register(d.kind, d.address, word, servo_cycle=servo_cycle)
-        else:
-            self._write_register(d.kind, d.address, int(round(value)), servo_cycle=servo_cycle)
+        self._m_access(n)[2](value, servo_cycle)
 
     # ------------------------------------------------------------ buffer memory
 
