@@ -318,6 +318,9 @@ class Registers:
         return got
 
     def _m_read(self, n: int) -> float:
+        hit = self._maccess.get(n)
+        if hit is not None and hit[0] is self.mvars_def.get(n):
+            return hit[1]()  # the common case (a PLC's reads every scan): one look-up
         return self._m_access(n)[1]()
 
     def _m_write(self, n: int, value: float, *, servo_cycle: bool = False) -> None:
