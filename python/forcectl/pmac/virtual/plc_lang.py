@@ -468,22 +468,7 @@ class Program:
         return self.interpret(env)
 
     def interpret(self, env: PlcEnv) -> int:
-        """Run one scan operation by operation (what :meth:`scan` does for a program with WHILE).
-
-        Parameters
-        ----------
-        env : PlcEnv
-
-        Returns
-        -------
-        int
-            Operations executed in this scan.
-
-        Raises
-        ------
-        PlcWatchdogError
-            When the scan exceeds ``budget`` operations.
-        """
+        """Run one scan operation by operation: what :meth:`scan` does for a program with WHILE (the same arguments, count and errors)."""
         g, s, c, sd = env.get, env.set, env.cmd, env.send
         ops, n, pc, count = self.ops, len(self.ops), self.pc, 0
         while pc < n:
