@@ -56,6 +56,8 @@ PY = sys.executable
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 LOOP_START = re.compile(r"force loop.*?: (\d+) cycles of ([0-9.]+) ms")
 LOOP_END = ("retracting", "TRIP", "STOP", "stopping")
+WAITS = {"<built-in method time.sleep>", "<built-in method select.select>", "<method 'acquire' of '_thread.lock' objects>",
+         "<method 'acquire' of '_thread.RLock' objects>"}  # left out of a profile's table: blocking, not work
 SETTLE_S = 0.5  # after the server's banner, before the host connects
 
 
@@ -91,12 +93,16 @@ def snap(pid: int) -> Snap:
 
 
 def window(a: Snap, b: Snap) -> dict[str, Any]:
-    """CPU between two snapshots: seconds, the share of one core, each thread's seconds (by tid order)."""
+    """CPU between two snapshots: seconds (the threads', ns), the share of one core, each thread's (by tid order).
+
+    A thread started in the window counts from 0; one that ended in it is
+    lost from ``cpu_s`` but not from ``stat_cpu_s`` (the process total, 10 ms ticks).
+    """
     wall = b.t - a.t
-    cpu = b.total_s - a.total_s
-    by_thread = [round(b.threads[tid] - a.threads.get(tid, 0.0), 4) for tid in sorted(b.threads)]
-    return {"wall_s": wall, "cpu_s": cpu, "core_pct": 100 * cpu / wall, "threads_cpu_s": by_thread,
-            "threads_core_pct": round(100 * sum(by_thread) / wall, 3)}
+    by_thread = [b.threads[tid] - a.threads.get(tid, 0.0) for tid in sorted(b.threads)]
+    cpu = sum(by_thread)
+    return {"wall_s": wall, "cpu_s": cpu, "core_pct": 100 * cpu / wall, "threads_cpu_s": [round(x, 4) for x in by_thread],
+            "stat_cpu_s": b.total_s - a.total_s, "threads_ended": len(set(a.threads) - set(b.threads))}
 
 
 def reap(p: subprocess.Popen[str]) -> tuple[int, float]:
@@ -116,9 +122,11 @@ def _env(tree: str | None) -> dict[str, str]:
     return env
 
 
-def _forcectl(profile: str | None) -> list[str]:
+def _forcectl(profile: str | None, timer: str = "cpu") -> list[str]:
     """The command that runs ``forcectl``, under this script's profiler when ``profile`` is a file."""
-    return [PY, "-m", "forcectl"] if profile is None else [PY, str(Path(__file__).resolve()), "--profiled-child", profile]
+    if profile is None:
+        return [PY, "-m", "forcectl"]
+    return [PY, str(Path(__file__).resolve()), "--profiled-child", profile, timer]
 
 
 def _loop_phase(stderr: IO[str], pids: list[int]) -> dict[str, Any]:
@@ -143,7 +151,7 @@ def realtime_run(tree: str | None, controller: str, rig: Path, servo_s: float, s
                  profile: str | None = None) -> dict[str, Any]:
     """One real-time run against a virtual PMAC in its own process, and that server idle after it."""
     env = _env(tree)
-    vp = subprocess.Popen([*_forcectl(profile), "virtual-pmac", str(rig), *_sets(sets)], stdout=subprocess.PIPE,
+    vp = subprocess.Popen([*_forcectl(profile, "wall"), "virtual-pmac", str(rig), *_sets(sets)], stdout=subprocess.PIPE,
                           stderr=subprocess.DEVNULL, text=True, env=env, cwd=ROOT)
     assert vp.stdout is not None
     pty = vp.stdout.readline().strip()
@@ -209,8 +217,13 @@ def lockstep_run(tree: str | None, controller: str, rig: Path, sets: list[str], 
 # -- the profile -------------------------------------------------------------------
 
 
-def profiled_child(out: str, argv: list[str]) -> int:
-    """Run ``forcectl ARGV`` with every thread under cProfile; the merged stats to ``out`` (and its wall)."""
+def profiled_child(out: str, timer: str, argv: list[str]) -> int:
+    """Run ``forcectl ARGV`` with every thread under cProfile; the merged stats to ``out`` (and its wall).
+
+    ``timer`` "cpu": each thread's CPU time (``time.thread_time``, a system
+    call an event: too slow for a server that must keep real time); "wall":
+    cProfile's own clock, its waits (sleep, select, locks) left out when printed.
+    """
     import cProfile
     import pstats
     import threading
@@ -219,7 +232,7 @@ def profiled_child(out: str, argv: list[str]) -> int:
     run = threading.Thread.run
 
     def profiled(self: threading.Thread) -> None:
-        p = cProfile.Profile(time.thread_time)
+        p = (cProfile.Profile(time.thread_time) if timer == "cpu" else cProfile.Profile())
         profs.append(p)
         p.runcall(run, self)
 
@@ -227,7 +240,7 @@ def profiled_child(out: str, argv: list[str]) -> int:
     from forcectl.cli import main
 
     t0 = time.monotonic()
-    p = cProfile.Profile(time.thread_time)
+    p = (cProfile.Profile(time.thread_time) if timer == "cpu" else cProfile.Profile())
     profs.append(p)
     try:
         return int(p.runcall(main, argv))
@@ -238,14 +251,14 @@ def profiled_child(out: str, argv: list[str]) -> int:
 
 
 def print_profile(path: str, ticks: float, title: str, top: int = 15) -> list[dict[str, Any]]:
-    """The top functions by own CPU time (each thread's, ``time.thread_time``), per servo tick of ``ticks``."""
+    """The top functions by own time (waits left out), per servo tick of ``ticks``."""
     import pstats
 
     stats = pstats.Stats(path)
-    raw: dict[Any, Any] = stats.stats  # type: ignore[attr-defined]
+    raw = {k: v for k, v in stats.stats.items() if k[2] not in WAITS}  # type: ignore[attr-defined]
     rows = sorted(raw.items(), key=lambda kv: -kv[1][2])[:top]
     total = sum(v[2] for v in raw.values())
-    print(f"\n{title}\n  own CPU of all functions {total:.2f} s under cProfile (its overhead in), "
+    print(f"\n{title}\n  own time of all functions but waits {total:.2f} s under cProfile (its overhead in), "
           f"{1e6 * total / ticks:.1f} us a tick of {ticks:.0f}; top {top} by tottime")
     print(f"  {'tottime s':>9} {'share':>6} {'us/tick':>8} {'calls/tick':>10}  function")
     out = []
@@ -353,9 +366,9 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"run {i + 1} {name}/{c} lockstep: exit {r['exit_code']}, loop "
                           f"{r.get('loop', {}).get('wall_s', float('nan')) * 1e3:.0f} ms", flush=True)
     machine["loadavg_after"] = os.getloadavg()
-    if not a.no_realtime:
+    if not a.no_realtime and a.runs > 0:
         print_realtime(rt, servo_s)
-    if a.lockstep:
+    if a.lockstep and a.runs > 0:
         print_lockstep(ls)
     profiles: dict[str, Any] = {}
     if a.profile:
@@ -384,5 +397,5 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--profiled-child"]:
-        sys.exit(profiled_child(sys.argv[2], sys.argv[3:]))
+        sys.exit(profiled_child(sys.argv[2], sys.argv[3], sys.argv[4:]))
     sys.exit(main())
