@@ -266,6 +266,11 @@ def print_profile(path: str, ticks: float, title: str, top: int = 15) -> list[di
         where = f"{Path(file).parent.name}/{Path(file).name}:{line}({name})" if line else name
         print(f"  {tt:9.3f} {100 * tt / total:5.1f}% {1e6 * tt / ticks:8.2f} {nc / ticks:10.3f}  {where}")
         out.append({"function": where, "tottime_s": tt, "cumtime_s": ct, "ncalls": nc, "us_per_tick": 1e6 * tt / ticks})
+    by_file: dict[str, float] = {}
+    for (file, _line, _name), v in raw.items():
+        key = "built-in and native" if file == "~" else f"{Path(file).parent.name}/{Path(file).name}"
+        by_file[key] = by_file.get(key, 0.0) + v[2]
+    print("  by file: " + ", ".join(f"{k} {100 * t / total:.0f}%" for k, t in sorted(by_file.items(), key=lambda kv: -kv[1])[:8]))
     return out
 
 
