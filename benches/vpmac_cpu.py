@@ -288,18 +288,25 @@ def _med(rs: list[dict[str, Any]], *keys: str) -> float:
     return statistics.median(vals) if vals else float("nan")
 
 
+def _head(key: str, ok: list[dict[str, Any]]) -> str:
+    tree, ctl = key.split("/")
+    return f"  {tree:<10} {ctl:<7} {len(ok):>4}  "
+
+
+def _exits(rs: list[dict[str, Any]]) -> str:
+    return ",".join(str(r["exit_code"]) for r in rs)
+
+
 def print_realtime(results: dict[str, list[dict[str, Any]]], servo_s: float) -> None:
     print(f"\nreal time: CPU per wall second (% of one core) and per servo tick ({servo_s * 1e6:.1f} us), median of runs")
     print(f"  {'tree':<10} {'loop on':<7} {'runs':>4}  {'vPMAC loop':>10} {'us/tick':>7}  {'vPMAC idle':>10} {'us/tick':>7}"
           f"  {'host loop':>9}  {'loop wall':>9}  {'host life':>9} {'vPMAC life':>10}  exit")
     for key, rs in results.items():
-        tree, ctl = key.split("/")
         ok = [r for r in rs if "vpmac_loop" in r]
-        print(f"  {tree:<10} {ctl:<7} {len(ok):>4}  {_med(ok, 'vpmac_loop', 'core_pct'):9.2f}% "
+        print(f"{_head(key, ok)}{_med(ok, 'vpmac_loop', 'core_pct'):9.2f}% "
               f"{_med(ok, 'vpmac_loop', 'cpu_us_per_tick'):7.1f}  {_med(ok, 'vpmac_idle', 'core_pct'):9.2f}% "
               f"{_med(ok, 'vpmac_idle', 'cpu_us_per_tick'):7.1f}  {_med(ok, 'host_loop', 'core_pct'):8.2f}%  "
-              f"{_med(ok, 'vpmac_loop', 'wall_s'):8.2f}s  {_med(rs, 'host_life_cpu_s'):8.2f}s {_med(rs, 'vpmac_life_cpu_s'):9.2f}s"
-              f"  {','.join(str(r['exit_code']) for r in rs)}")
+              f"{_med(ok, 'vpmac_loop', 'wall_s'):8.2f}s  {_med(rs, 'host_life_cpu_s'):8.2f}s {_med(rs, 'vpmac_life_cpu_s'):9.2f}s  {_exits(rs)}")
         for r in rs:
             if "vpmac_loop" in r:
                 t = r.get("timing") or {}
@@ -315,11 +322,10 @@ def print_lockstep(results: dict[str, list[dict[str, Any]]]) -> None:
     print(f"  {'tree':<10} {'loop on':<7} {'runs':>4}  {'experiment':>10}  {'loop wall':>9} {'x real time':>11} "
           f"{'loop CPU':>8}  {'run wall':>8} {'run CPU':>7}  exit")
     for key, rs in results.items():
-        tree, ctl = key.split("/")
         ok = [r for r in rs if "loop" in r]
-        print(f"  {tree:<10} {ctl:<7} {len(ok):>4}  {_med(ok, 'experiment_s'):9.2f}s  {1e3 * _med(ok, 'loop', 'wall_s'):7.0f}ms "
+        print(f"{_head(key, ok)}{_med(ok, 'experiment_s'):9.2f}s  {1e3 * _med(ok, 'loop', 'wall_s'):7.0f}ms "
               f"{_med(ok, 'x_real_time'):10.1f}x {1e3 * _med(ok, 'loop', 'cpu_s'):6.0f}ms  {_med(rs, 'run_wall_s'):7.2f}s "
-              f"{_med(rs, 'life_cpu_s'):6.2f}s  {','.join(str(r['exit_code']) for r in rs)}")
+              f"{_med(rs, 'life_cpu_s'):6.2f}s  {_exits(rs)}")
 
 
 def _machine() -> dict[str, Any]:
