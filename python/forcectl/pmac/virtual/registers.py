@@ -308,6 +308,12 @@ class Registers:
                 def writer(value: float, servo_cycle: bool) -> None:
                     self._write_register(kind, address, word(value), servo_cycle=servo_cycle)
 
+            elif kind in ("X", "Y"):
+
+                def writer(value: float, servo_cycle: bool) -> None:
+                    memory = self.memory  # a plain word: _memory_write's, its field set in place
+                    memory[key] = with_field(memory.get(key, 0), value)
+
             else:
 
                 def writer(value: float, servo_cycle: bool) -> None:
@@ -324,7 +330,10 @@ class Registers:
         return self._m_access(n)[1]()
 
     def _m_write(self, n: int, value: float, *, servo_cycle: bool = False) -> None:
-        self._m_access(n)[2](value, servo_cycle)
+        hit = self._maccess.get(n)
+        if hit is None or hit[0] is not self.mvars_def.get(n):
+            hit = self._m_access(n)
+        hit[2](value, servo_cycle)
 
     # ------------------------------------------------------------ buffer memory
 
