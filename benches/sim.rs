@@ -344,5 +344,55 @@ fn bench_run(c: &mut Criterion) {
     g.finish();
 }
 
+
+fn bench_linear_sweep(c: &mut Criterion) {
+    // The sweep's fast path for a direct block (forcectl::linear, issue 14):
+    // 3 s runs of the linear rig reduced to their metrics, one lane (next to
+    // run_3s/linear, the per-tick path) and four points in lockstep; and a
+    // whole 1000-point sweep (40 PI zeros x 25 loop gains) on one thread.
+    use forcectl::linear::{run_lanes, LaneBuffers, LANES};
+    use forcectl::sweep::sweep;
+    use std::sync::atomic::{AtomicBool, AtomicUsize};
+    let n = (3.0 / DT) as usize;
+    let reference = vec![5.0; n];
+    let spec = StepSpec { t0_s: 0.0, y0: 0.0, r0: 0.0, r1: 5.0, band: 0.02, final_window_s: 0.3 };
+    let grid: Vec<CascadeConfig> = (0..40)
+        .flat_map(|i| (0..25).map(move |j| (0.5 + 19.5 * i as f64 / 39.0, 0.5 + 5.5 * j as f64 / 24.0)))
+        .map(|(zero, gain)| CascadeConfig { force_pi: PidConfig::pi_from_zero(gain / K_SPRING, zero, 10.0 * DT), ..linear_rig() })
+        .collect();
+    let mut g = c.benchmark_group("linear_sweep");
+    g.sample_size(20);
+    g.throughput(Throughput::Elements(n as u64));
+    let cfg = linear_rig();
+    g.bench_function("run_3s/1_lane", |b| {
+        let mut buf = LaneBuffers::with_capacity(n);
+        let mut out = Vec::new();
+        b.iter(|| {
+            out.clear();
+            run_lanes(&[black_box(&cfg)], &reference, &spec, Signal::Measured, &mut buf, &mut out);
+        })
+    });
+    g.throughput(Throughput::Elements((LANES * n) as u64));
+    g.bench_function(BenchmarkId::new("run_3s/lanes", LANES), |b| {
+        let mut buf = LaneBuffers::with_capacity(n);
+        let mut out = Vec::new();
+        let four: Vec<&CascadeConfig> = grid[..LANES].iter().collect();
+        b.iter(|| {
+            out.clear();
+            run_lanes(black_box(&four), &reference, &spec, Signal::Measured, &mut buf, &mut out);
+        })
+    });
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((grid.len() * n) as u64));
+    g.bench_function("sweep_1000/1_thread", |b| {
+        b.iter(|| {
+            let (p, c) = (AtomicUsize::new(0), AtomicBool::new(false));
+            sweep(black_box(&grid), &reference, &spec, Signal::Measured, 1, &p, &c)
+        })
+    });
+    g.finish();
+}
+
 criterion_group!(benches, bench_tick, bench_run);
-criterion_main!(benches);
+criterion_group!(linear_benches, bench_linear_sweep);
+criterion_main!(benches, linear_benches);

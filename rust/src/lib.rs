@@ -16,6 +16,8 @@ pub mod cascade;
 pub mod clock;
 pub mod error;
 pub mod limit;
+#[cfg(feature = "std")]
+pub mod linear;
 pub mod metrics;
 pub mod linalg;
 pub mod noise;

@@ -10,6 +10,7 @@ use std::vec::Vec;
 
 use crate::cascade::{Cascade, CascadeConfig, TickRecord};
 use crate::error::ConfigError;
+use crate::linear::{self, LaneBuffers, LANES};
 use crate::metrics::{actuator_metrics, step_metrics, ActuatorMetrics, StepMetrics, StepSpec};
 
 /// Which force the step metrics are taken on.
@@ -61,18 +62,36 @@ pub fn sweep(
                 scope.spawn(|| {
                     let mut mine = Vec::new();
                     let mut buf = Buffers::with_capacity(reference.len());
+                    let mut lanes = LaneBuffers::with_capacity(reference.len());
+                    let mut points = Vec::with_capacity(LANES);
                     loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= n {
+                        // a block of points: those with a direct block run
+                        // together on the fast path, the others one by one
+                        let i0 = next.fetch_add(LANES, Ordering::Relaxed);
+                        if i0 >= n {
                             break;
                         }
-                        let point = if cancel.load(Ordering::Relaxed) {
-                            cancelled()
-                        } else {
-                            run_one(&configs[i], reference, spec, signal, &mut buf)
-                        };
-                        mine.push((i, point));
-                        progress.fetch_add(1, Ordering::Relaxed);
+                        let block = i0..(i0 + LANES).min(n);
+                        if cancel.load(Ordering::Relaxed) {
+                            for i in block {
+                                mine.push((i, cancelled()));
+                                progress.fetch_add(1, Ordering::Relaxed);
+                            }
+                            continue;
+                        }
+                        let fast: Vec<&CascadeConfig> = block.clone().map(|i| &configs[i]).filter(|c| linear::fits(c)).collect();
+                        points.clear();
+                        linear::run_lanes(&fast, reference, spec, signal, &mut lanes, &mut points);
+                        let mut fast_points = points.iter();
+                        for i in block {
+                            let point = if linear::fits(&configs[i]) {
+                                *fast_points.next().expect("one point per fast configuration")
+                            } else {
+                                run_one(&configs[i], reference, spec, signal, &mut buf)
+                            };
+                            mine.push((i, point));
+                            progress.fetch_add(1, Ordering::Relaxed);
+                        }
                     }
                     mine
                 })

@@ -1,0 +1,485 @@
+//! The sweep's fast path for a cascade whose position loop is an identified
+//! block ([`InnerLoop::Direct`]): the linear fidelity (the paper's Figure 5)
+//! and the physical fidelity with an identified position loop.
+//!
+//! # The same simulation, without the record
+//!
+//! With a direct block nothing in a tick depends on the position PID, the
+//! limiter, the encoder or the gap sensor's channel (the block is closed; the
+//! encoder and the gap sensor only measure): a tick is the plant's outputs,
+//! the force A/D, the force PI every `decimation` ticks, the force and
+//! computation delay lines, and the plant's exact ZOH step. This module runs
+//! exactly those, through the very same kernels the [`Cascade`] calls
+//! ([`Plant::outputs`], [`AdcChannel::sample`], [`Pid::step`],
+//! [`Plant::advance`]) in the same order on the same values, so every force
+//! sample is the cascade's bit for bit (noise, quantization, one-way or
+//! damped contact, anti-aliasing filter, PI output limits included). What it
+//! leaves out is what a sweep point throws away: the 200-byte record per
+//! tick, the columns of the position PID, limiter and gap channel, and the
+//! per-tick branching over drive modes.
+//!
+//! # Several points at once
+//!
+//! One run is a chain of dependent floating-point operations (the state
+//! at tick `k + 1` needs the state at `k`), so a single run waits on the
+//! latency of its multiply-adds. [`run_lanes`] advances up to [`LANES`]
+//! points tick by tick together: their chains are independent, so the core
+//! overlaps them. Each lane's arithmetic is unchanged (no reassociation, no
+//! fused multiply-add), so lockstep changes no bit.
+//!
+//! The reduction to metrics is [`step_metrics`] on the force record, as in
+//! [`crate::sweep::run_one`]; a direct block has no amplifier, so its
+//! actuator metrics are zero (no voltage, current or power, never limited),
+//! as `run_one` computes them from its all-NaN columns.
+
+use std::vec::Vec;
+
+use crate::adc::AdcChannel;
+use crate::cascade::{faults, Cascade, CascadeConfig, InnerLoop, MAX_DELAY, MAX_FORCE_DELAY};
+use crate::error::ConfigError;
+use crate::metrics::{step_metrics, ActuatorMetrics, StepSpec};
+use crate::noise::Rng;
+use crate::pid::{Pid, PidState};
+use crate::plant::{Plant, PlantState};
+use crate::sweep::{Signal, SweepPoint};
+
+/// Points advanced together by [`run_lanes`].
+pub const LANES: usize = 4;
+
+/// Whether [`run_lanes`] runs this configuration (an identified position
+/// loop driven directly); the others take the per-tick [`Cascade`] path.
+pub fn fits(cfg: &CascadeConfig) -> bool {
+    matches!(cfg.inner, InnerLoop::Direct { .. })
+}
+
+/// One point's model and state.
+struct Lane {
+    plant: Plant,
+    pi: Pid,
+    adc: AdcChannel,
+    decimation: u64,
+    force_delay: usize,
+    computation_delay: usize,
+    // contact depends on the input about to be held only for a one-way contact
+    unilateral: bool,
+    dt: f64,
+    ps: PlantState,
+    pis: PidState,
+    rng: Rng,
+    z_cmd: f64,
+    w_prev: f64,
+    delay: [f64; MAX_DELAY],
+    delay_head: usize,
+    queue: [f64; MAX_FORCE_DELAY],
+    head: usize,
+    faults: u8,
+    first_touch: Option<f64>,
+}
+
+impl Lane {
+    /// The cascade's validation (its errors), then its initial state as
+    /// [`Cascade::initial_state`] makes it.
+    fn new(cfg: &CascadeConfig) -> Result<Self, ConfigError> {
+        let cascade = Cascade::new(*cfg)?;
+        let plant = cascade.plant().clone();
+        let pi = Pid::new(cfg.force_pi)?;
+        let adc = AdcChannel::new(*cascade.adc(), cfg.sensor.noise_rms_n, "sensor.noise_rms_n")?;
+        let ps = plant.initial_state();
+        let w0 = plant.hold_input(&ps);
+        // a direct block starts holding the command that keeps it at z0
+        let z0 = w0;
+        let mut pis = PidState::default();
+        pi.reset(&mut pis, z0);
+        let _ = pi.step(&mut pis, 0.0, 0.0);
+        Ok(Self {
+            decimation: cfg.decimation as u64,
+            force_delay: cfg.force_delay as usize,
+            computation_delay: cfg.computation_delay as usize,
+            unilateral: cfg.plant.contact.unilateral,
+            dt: cfg.plant.dt_s,
+            plant,
+            pi,
+            adc,
+            ps,
+            pis,
+            rng: Rng::new(cfg.seed),
+            z_cmd: z0,
+            w_prev: w0,
+            delay: [w0; MAX_DELAY],
+            delay_head: 0,
+            queue: [z0; MAX_FORCE_DELAY],
+            head: 0,
+            faults: 0,
+            first_touch: None,
+        })
+    }
+
+    /// Tick `k` with reference `r`: `(measured, true)` force, N, at the
+    /// tick's start, as [`Cascade::tick`] reports them. `force_update` is
+    /// `k % decimation == 0`, counted by the caller (a division a tick is a
+    /// fifth of the tick).
+    #[inline(always)]
+    fn tick(&mut self, k: u64, r: f64, force_update: bool) -> (f64, f64) {
+        let o = self.plant.outputs(&self.ps, self.w_prev);
+        let sample = self.adc.sample(o.sensor, &mut self.rng, 0.0, None);
+        if sample.clipped {
+            self.faults |= faults::ADC_CLIPPED;
+        }
+        if o.contact && self.first_touch.is_none() {
+            self.first_touch = Some(k as f64 * self.dt);
+        }
+        if force_update {
+            let out = self.pi.step(&mut self.pis, r, sample.force_n);
+            if !out.valid {
+                self.faults |= faults::FORCE_PI;
+            }
+            let d = self.force_delay;
+            let fresh = if out.valid {
+                out.output
+            } else if d == 0 {
+                self.z_cmd
+            } else {
+                self.queue[(self.head + d - 1) % d]
+            };
+            if d == 0 {
+                self.z_cmd = fresh;
+            } else {
+                self.z_cmd = self.queue[self.head];
+                self.queue[self.head] = fresh;
+                self.head = (self.head + 1) % d;
+            }
+        }
+        let w = if self.computation_delay == 0 {
+            self.z_cmd
+        } else {
+            let out = self.delay[self.delay_head];
+            self.delay[self.delay_head] = self.z_cmd;
+            self.delay_head = (self.delay_head + 1) % self.computation_delay;
+            out
+        };
+        let contact = !self.unilateral || self.plant.outputs(&self.ps, w).contact;
+        self.plant.advance(&mut self.ps, w, contact);
+        self.w_prev = w;
+        (sample.force_n, o.force_n)
+    }
+}
+
+/// Reusable buffers of [`run_lanes`]: one force record per lane, the times
+/// and the median's scratch.
+pub struct LaneBuffers {
+    y: [Vec<f64>; LANES],
+    t: Vec<f64>,
+    t_dt: f64,
+    scratch: Vec<f64>,
+}
+
+impl LaneBuffers {
+    /// Buffers for runs of `n` ticks.
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            y: core::array::from_fn(|_| std::vec![0.0; n]),
+            t: Vec::with_capacity(n),
+            t_dt: f64::NAN,
+            scratch: std::vec![0.0; n],
+        }
+    }
+}
+
+/// Run up to [`LANES`] configurations (each one that [`fits`]) on
+/// `reference` together and reduce each to its metrics: the same
+/// [`SweepPoint`] as [`crate::sweep::run_one`] gives, bit for bit.
+///
+/// # Panics
+/// When given more than [`LANES`] configurations.
+pub fn run_lanes(
+    cfgs: &[&CascadeConfig],
+    reference: &[f64],
+    spec: &StepSpec,
+    signal: Signal,
+    buf: &mut LaneBuffers,
+    out: &mut Vec<SweepPoint>,
+) {
+    assert!(cfgs.len() <= LANES, "at most {LANES} lanes");
+    let n = reference.len();
+    let mut lanes: Vec<(usize, Lane)> = Vec::with_capacity(LANES);
+    let first = out.len();
+    for (i, cfg) in cfgs.iter().enumerate() {
+        match Lane::new(cfg) {
+            Ok(l) => lanes.push((i, l)),
+            Err(e) => out.push(SweepPoint { step: Err(e), actuator: ActuatorMetrics::default(), faults: 0 }),
+        }
+    }
+    // placeholders for the good lanes, filled below in configuration order
+    let mut slots: [Option<SweepPoint>; LANES] = [None; LANES];
+    for y in buf.y.iter_mut() {
+        if y.len() < n {
+            y.resize(n, 0.0);
+        }
+    }
+    let take_true = signal == Signal::True;
+    match lanes.len() {
+        0 => {}
+        1 => advance::<1>(&mut lanes, reference, &mut buf.y, take_true),
+        2 => advance::<2>(&mut lanes, reference, &mut buf.y, take_true),
+        3 => advance::<3>(&mut lanes, reference, &mut buf.y, take_true),
+        _ => advance::<LANES>(&mut lanes, reference, &mut buf.y, take_true),
+    }
+    for (slot, (i, lane)) in lanes.iter().enumerate() {
+        if buf.t_dt.to_bits() != lane.dt.to_bits() || buf.t.len() != n {
+            buf.t.clear();
+            buf.t.extend((0..n as u64).map(|k| k as f64 * lane.dt));
+            buf.t_dt = lane.dt;
+        }
+        // a run that starts out of contact is judged from the first touch
+        let spec = StepSpec { t0_s: spec.t0_s.max(lane.first_touch.unwrap_or(spec.t0_s)), ..*spec };
+        if buf.scratch.len() < n {
+            buf.scratch.resize(n, 0.0);
+        }
+        let step = step_metrics(&buf.t, &buf.y[slot][..n], &spec, &mut buf.scratch);
+        slots[*i] = Some(SweepPoint { step, actuator: ActuatorMetrics::default(), faults: lane.faults });
+    }
+    // interleave the good lanes back between the rejected configurations
+    let mut rejected: Vec<SweepPoint> = out.drain(first..).collect();
+    rejected.reverse();
+    for slot in slots.iter().take(cfgs.len()) {
+        match slot {
+            Some(p) => out.push(*p),
+            None => out.push(rejected.pop().expect("a rejected configuration's point")),
+        }
+    }
+}
+
+#[inline(never)]
+fn advance<const L: usize>(lanes: &mut [(usize, Lane)], reference: &[f64], y: &mut [Vec<f64>; LANES], take_true: bool) {
+    let lanes: &mut [(usize, Lane); L] = lanes.try_into().expect("L lanes");
+    let mut countdown = [0u64; L];
+    for (k, &r) in reference.iter().enumerate() {
+        for (l, (_, lane)) in lanes.iter_mut().enumerate() {
+            let update = countdown[l] == 0;
+            countdown[l] = if update { lane.decimation - 1 } else { countdown[l] - 1 };
+            let (measured, truth) = lane.tick(k as u64, r, update);
+            y[l][k] = if take_true { truth } else { measured };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cascade::{GapChannelConfig, SensorConfig};
+    use crate::limit::LimiterConfig;
+    use crate::pid::{Discretization, PidConfig};
+    use crate::plant::{Actuator, AntiAliasConfig, ContactConfig, GapSensorConfig, LtiBlock, MotorModel, PlantConfig};
+    use crate::sweep::{run_one, sweep, Buffers};
+    use std::sync::atomic::{AtomicBool, AtomicUsize};
+
+    const T: f64 = 442.7e-6;
+
+    fn linear(zero: f64, gain: f64) -> CascadeConfig {
+        CascadeConfig {
+            plant: PlantConfig {
+                dt_s: T,
+                actuator: Actuator::Block(LtiBlock::first_order(19.5, 23.4).unwrap()),
+                contact: ContactConfig { stiffness_n_per_mm: 233.0, surface_mm: 0.0, damping_n_s_per_mm: 0.0, unilateral: false },
+                sensor_gain: 1.0,
+                sensor_offset: 0.0,
+                antialias: None,
+                z0_mm: 0.0,
+            },
+            sensor: SensorConfig { noise_rms_n: 0.0, adc_bits: 0, adc_range_n: 0.0 },
+            force_pi: PidConfig::pi_from_zero(gain / 233.0, zero, 10.0 * T),
+            decimation: 10,
+            inner: InnerLoop::Direct { counts_per_mm: 0.0 },
+            computation_delay: 0,
+            force_delay: 0,
+            force_output_next_tick: false,
+            seed: 1,
+            gap: None,
+        }
+    }
+
+    /// A 2-state block: the first-order loop behind a 1/(τs + 1) command filter.
+    fn second_order() -> LtiBlock {
+        let mut b = LtiBlock::first_order(19.5, 23.4).unwrap();
+        b.n = 2;
+        b.a[0] = [-23.4, 19.5, 0.0, 0.0, 0.0, 0.0];
+        b.a[1] = [0.0, -40.0, 0.0, 0.0, 0.0, 0.0];
+        b.b = [0.0, 40.0, 0.0, 0.0, 0.0, 0.0];
+        b.c = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        b
+    }
+
+    fn motor_rig() -> CascadeConfig {
+        let mut pid = PidConfig::new(160.0, 0.0, 0.8, T);
+        pid.output_min = -24.0;
+        pid.output_max = 24.0;
+        let mut c = linear(2.0, 3.0);
+        c.plant.actuator = Actuator::Motor(MotorModel::identified(397.0, 2.95, 1.04, 5.0).unwrap());
+        c.plant.contact = ContactConfig { stiffness_n_per_mm: 233.0, surface_mm: 0.05, damping_n_s_per_mm: 0.0, unilateral: true };
+        c.inner = InnerLoop::Position {
+            pid,
+            limiter: LimiterConfig { power_max_w: 120.0, resistance_ohm: 1.04, ..LimiterConfig::symmetric(24.0, T) },
+            counts_per_mm: 2000.0,
+            command_filter_s: 1.0 / 23.4,
+        };
+        c.computation_delay = 1;
+        c
+    }
+
+    /// Rigs the fast path must reproduce, each differing from the paper's
+    /// linear loop where the paper leaves a 1 or a 0.
+    fn varied() -> Vec<CascadeConfig> {
+        let mut v = std::vec![linear(2.0, 3.0), linear(0.5, 0.5), linear(20.0, 6.0)];
+        let mut c = linear(3.0, 2.0);
+        c.plant.sensor_gain = 2.5;
+        c.plant.sensor_offset = 0.04 * 2.5; // 0.04 N of offset, in sensor units
+        v.push(c);
+        // another servo period and force-loop divisor
+        let mut c = linear(4.0, 2.5);
+        c.plant.dt_s = 250e-6;
+        c.decimation = 7;
+        c.force_pi = PidConfig::pi_from_zero(2.5 / 233.0, 4.0, 7.0 * 250e-6);
+        v.push(c);
+        // the host's output delay, and a computation delay
+        let mut c = linear(2.0, 4.0);
+        c.force_delay = 2;
+        c.computation_delay = 1;
+        v.push(c);
+        // on the PMAC (no effect on a direct block, which has no position PID)
+        let mut c = linear(2.0, 3.0);
+        c.force_output_next_tick = true;
+        v.push(c);
+        // a 2-state block, Tustin, an offset start
+        let mut c = linear(5.0, 3.0);
+        c.plant.actuator = Actuator::Block(second_order());
+        c.plant.z0_mm = 0.01;
+        c.force_pi.discretization = Discretization::Tustin;
+        v.push(c);
+        // the PI's output clamp acting (5 N asks for 0.0215 mm)
+        let mut c = linear(8.0, 5.0);
+        c.force_pi.output_min = -0.015;
+        c.force_pi.output_max = 0.015;
+        v.push(c);
+        // the physical fidelity with an identified loop: one-way damped
+        // contact below the start, filter, noise, a 12-bit A/D that clips,
+        // an encoder and a gap sensor
+        let mut c = linear(2.0, 3.0);
+        c.plant.contact = ContactConfig { stiffness_n_per_mm: 233.0, surface_mm: 0.01, damping_n_s_per_mm: 0.05, unilateral: true };
+        c.plant.antialias = Some(AntiAliasConfig { order: 4, cutoff_hz: 500.0 });
+        c.sensor = SensorConfig { noise_rms_n: 0.05, adc_bits: 12, adc_range_n: 4.5 };
+        c.inner = InnerLoop::Direct { counts_per_mm: 2000.0 };
+        c.gap = Some(GapChannelConfig {
+            sensor: GapSensorConfig { gain: 2.0, offset: 0.0, antialias: None },
+            noise_rms_mm: 0.001,
+            adc_bits: 16,
+            adc_range_mm: 2.0,
+        });
+        c.seed = 7;
+        v.push(c);
+        v
+    }
+
+    fn bits(p: &SweepPoint) -> (std::vec::Vec<u64>, u8, Option<&'static str>) {
+        let mut b: std::vec::Vec<u64> = match &p.step {
+            Ok(m) => m.values().iter().map(|v| v.to_bits()).collect(),
+            Err(_) => std::vec::Vec::new(),
+        };
+        b.extend(p.actuator.values().iter().map(|v| v.to_bits()));
+        (b, p.faults, p.step.as_ref().err().map(|e| e.field))
+    }
+
+    fn spec() -> StepSpec {
+        StepSpec { t0_s: 0.0, y0: 0.0, r0: 0.0, r1: 5.0, band: 0.02, final_window_s: 0.3 }
+    }
+
+    #[test]
+    fn every_fast_point_is_the_per_tick_cascades_bit_for_bit() {
+        let n = (2.0 / T) as usize;
+        // a step at 0.1 s, so that the start is judged too
+        let reference: std::vec::Vec<f64> = (0..n).map(|k| if k as f64 * T >= 0.1 { 5.0 } else { 0.0 }).collect();
+        let spec = StepSpec { t0_s: 0.1, ..spec() };
+        let mut configs = varied();
+        assert!(configs.iter().all(fits));
+        // the fallback and a rejected configuration among them
+        configs.insert(2, motor_rig());
+        let mut bad = linear(2.0, 3.0);
+        bad.decimation = 0;
+        configs.insert(5, bad);
+        assert!(!fits(&motor_rig()));
+        let mut buf = Buffers::with_capacity(n);
+        for signal in [Signal::Measured, Signal::True] {
+            for threads in [1, 2] {
+                let (p, c) = (AtomicUsize::new(0), AtomicBool::new(false));
+                let got = sweep(&configs, &reference, &spec, signal, threads, &p, &c);
+                assert_eq!(got.len(), configs.len());
+                for (i, (cfg, g)) in configs.iter().zip(&got).enumerate() {
+                    let want = run_one(cfg, &reference, &spec, signal, &mut buf);
+                    assert_eq!(bits(g), bits(&want), "configuration {i}, {signal:?}, {threads} threads");
+                }
+                assert_eq!(got[5].step.unwrap_err().field, "cascade.decimation");
+            }
+        }
+        // the cases are what they claim: the clamp held, the A/D clipped and
+        // the one-way contact was judged from its first touch
+        let mut buf = Buffers::with_capacity(n);
+        let clipped = run_one(configs.last().unwrap(), &reference, &spec, Signal::Measured, &mut buf);
+        assert!(clipped.faults & faults::ADC_CLIPPED != 0);
+        let at = configs.iter().position(|c| c.force_pi.output_max < 1.0).unwrap();
+        let clamped = run_one(&configs[at], &reference, &spec, Signal::True, &mut buf).step.unwrap();
+        assert!(clamped.final_value < 0.015 * 233.0 * 19.5 / 23.4 * 1.01 + 1e-9, "{}", clamped.final_value);
+    }
+
+    #[test]
+    fn lanes_of_any_width_give_the_same_points() {
+        let n = (1.0 / T) as usize;
+        let reference = std::vec![5.0; n];
+        let configs = varied();
+        let mut buf = LaneBuffers::with_capacity(n);
+        let mut one = Buffers::with_capacity(n);
+        for width in 1..=LANES {
+            for group in configs.chunks(width) {
+                let refs: std::vec::Vec<&CascadeConfig> = group.iter().collect();
+                let mut out = std::vec::Vec::new();
+                run_lanes(&refs, &reference, &spec(), Signal::Measured, &mut buf, &mut out);
+                assert_eq!(out.len(), group.len());
+                for (cfg, got) in group.iter().zip(&out) {
+                    assert_eq!(bits(got), bits(&run_one(cfg, &reference, &spec(), Signal::Measured, &mut one)));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_figure5_loop_is_its_hand_sampled_transfer_function() {
+        // independent of the cascade: the block 19.5/(s + 23.4) under ZOH at
+        // the servo period, F = 233 x, the backward-Euler PI every 10 ticks;
+        // its record through the same metrics
+        let (kp, zero) = (3.0 / 233.0, 2.0);
+        let n = (3.0 / T) as usize;
+        let phi = libm::exp(-23.4 * T);
+        let gam = 19.5 / 23.4 * (1.0 - phi);
+        let (mut x, mut u, mut e_prev) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut t, mut y) = (std::vec::Vec::new(), std::vec::Vec::new());
+        for k in 0..n {
+            let f = 233.0 * x;
+            if k % 10 == 0 {
+                let e = 5.0 - f;
+                u += kp * (e - e_prev) + kp * zero * 10.0 * T * e;
+                e_prev = e;
+            }
+            t.push(k as f64 * T);
+            y.push(f);
+            x = phi * x + gam * u;
+        }
+        let mut scratch = std::vec![0.0; n];
+        let want = step_metrics(&t, &y, &spec(), &mut scratch).unwrap();
+        let mut buf = LaneBuffers::with_capacity(n);
+        let mut out = std::vec::Vec::new();
+        run_lanes(&[&linear(zero, 3.0)], &std::vec![5.0; n], &spec(), Signal::True, &mut buf, &mut out);
+        let got = out[0].step.unwrap();
+        for (name, (g, w)) in crate::metrics::StepMetrics::NAMES.iter().zip(got.values().iter().zip(want.values())) {
+            assert!((g - w).abs() <= 1e-9 * (1.0 + w.abs()), "{name}: {g} vs {w}");
+        }
+        assert!(got.rise_time_s > 0.1 && got.rise_time_s < 2.0 && got.overshoot_pct > 0.0, "{got:?}");
+    }
+}
