@@ -37,10 +37,11 @@ use std::vec::Vec;
 use crate::adc::AdcChannel;
 use crate::cascade::{faults, Cascade, CascadeConfig, InnerLoop, MAX_DELAY, MAX_FORCE_DELAY};
 use crate::error::ConfigError;
+use crate::linalg::{expm, Mat};
 use crate::metrics::{step_metrics, ActuatorMetrics, StepSpec};
 use crate::noise::Rng;
 use crate::pid::{Pid, PidState};
-use crate::plant::{Plant, PlantState};
+use crate::plant::{Actuator, LtiBlock, Plant, PlantState, MAX_BLOCK_ORDER};
 use crate::sweep::{Signal, SweepPoint};
 
 /// Points advanced together by [`run_lanes`].
@@ -53,10 +54,14 @@ pub fn fits(cfg: &CascadeConfig) -> bool {
 }
 
 /// One point's model and state.
+#[derive(Clone)]
 struct Lane {
     plant: Plant,
     pi: Pid,
     adc: AdcChannel,
+    // no noise and no quantization: the A/D only divides by the gain (by
+    // 1.0, exactly nothing), as `AdcScale::convert` does for 0 bits
+    ideal_adc: Option<f64>,
     decimation: u64,
     force_delay: usize,
     computation_delay: usize,
@@ -91,7 +96,9 @@ impl Lane {
         let mut pis = PidState::default();
         pi.reset(&mut pis, z0);
         let _ = pi.step(&mut pis, 0.0, 0.0);
+        let ideal_adc = (adc.noise_rms() == 0.0 && adc.scale().bits() == 0).then(|| adc.scale().gain());
         Ok(Self {
+            ideal_adc,
             decimation: cfg.decimation as u64,
             force_delay: cfg.force_delay as usize,
             computation_delay: cfg.computation_delay as usize,
@@ -114,6 +121,32 @@ impl Lane {
         })
     }
 
+    /// The force PI on the measured force, its output through the force
+    /// delay line into the position command (an invalid step holds it).
+    #[inline(always)]
+    fn force_step(&mut self, r: f64, measured: f64) {
+        let out = self.pi.step(&mut self.pis, r, measured);
+        if !out.valid {
+            self.faults |= faults::FORCE_PI;
+        }
+        let d = self.force_delay;
+        // an invalid step holds the command: the last output goes round again
+        let fresh = if out.valid {
+            out.output
+        } else if d == 0 {
+            self.z_cmd
+        } else {
+            self.queue[(self.head + d - 1) % d]
+        };
+        if d == 0 {
+            self.z_cmd = fresh;
+        } else {
+            self.z_cmd = self.queue[self.head];
+            self.queue[self.head] = fresh;
+            self.head = (self.head + 1) % d;
+        }
+    }
+
     /// Tick `k` with reference `r`: `(measured, true)` force, N, at the
     /// tick's start, as [`Cascade::tick`] reports them. `force_update` is
     /// `k % decimation == 0`, counted by the caller (a division a tick is a
@@ -121,33 +154,22 @@ impl Lane {
     #[inline(always)]
     fn tick(&mut self, k: u64, r: f64, force_update: bool) -> (f64, f64) {
         let o = self.plant.outputs(&self.ps, self.w_prev);
-        let sample = self.adc.sample(o.sensor, &mut self.rng, 0.0, None);
-        if sample.clipped {
-            self.faults |= faults::ADC_CLIPPED;
-        }
+        let measured = match self.ideal_adc {
+            Some(g) if g == 1.0 => o.sensor,
+            Some(g) => o.sensor / g,
+            None => {
+                let sample = self.adc.sample(o.sensor, &mut self.rng, 0.0, None);
+                if sample.clipped {
+                    self.faults |= faults::ADC_CLIPPED;
+                }
+                sample.force_n
+            }
+        };
         if o.contact && self.first_touch.is_none() {
             self.first_touch = Some(k as f64 * self.dt);
         }
         if force_update {
-            let out = self.pi.step(&mut self.pis, r, sample.force_n);
-            if !out.valid {
-                self.faults |= faults::FORCE_PI;
-            }
-            let d = self.force_delay;
-            let fresh = if out.valid {
-                out.output
-            } else if d == 0 {
-                self.z_cmd
-            } else {
-                self.queue[(self.head + d - 1) % d]
-            };
-            if d == 0 {
-                self.z_cmd = fresh;
-            } else {
-                self.z_cmd = self.queue[self.head];
-                self.queue[self.head] = fresh;
-                self.head = (self.head + 1) % d;
-            }
+            self.force_step(r, measured);
         }
         let w = if self.computation_delay == 0 {
             self.z_cmd
@@ -160,7 +182,7 @@ impl Lane {
         let contact = !self.unilateral || self.plant.outputs(&self.ps, w).contact;
         self.plant.advance(&mut self.ps, w, contact);
         self.w_prev = w;
-        (sample.force_n, o.force_n)
+        (measured, o.force_n)
     }
 }
 
@@ -217,12 +239,15 @@ pub fn run_lanes(
         }
     }
     let take_true = signal == Signal::True;
-    match lanes.len() {
-        0 => {}
-        1 => advance::<1>(&mut lanes, reference, &mut buf.y, take_true),
-        2 => advance::<2>(&mut lanes, reference, &mut buf.y, take_true),
-        3 => advance::<3>(&mut lanes, reference, &mut buf.y, take_true),
-        _ => advance::<LANES>(&mut lanes, reference, &mut buf.y, take_true),
+    let good: Vec<&CascadeConfig> = lanes.iter().map(|(i, _)| cfgs[*i]).collect();
+    if !kernel(&good, &mut lanes, reference, &mut buf.y, take_true) {
+        match lanes.len() {
+            0 => {}
+            1 => advance::<1>(&mut lanes, reference, &mut buf.y, take_true),
+            2 => advance::<2>(&mut lanes, reference, &mut buf.y, take_true),
+            3 => advance::<3>(&mut lanes, reference, &mut buf.y, take_true),
+            _ => advance::<LANES>(&mut lanes, reference, &mut buf.y, take_true),
+        }
     }
     for (slot, (i, lane)) in lanes.iter().enumerate() {
         if buf.t_dt.to_bits() != lane.dt.to_bits() || buf.t.len() != n {
@@ -249,6 +274,43 @@ pub fn run_lanes(
     }
 }
 
+/// Run the points on the LTI kernel when every one of them fits it with the
+/// same order and decimation; false (nothing run) otherwise.
+fn kernel(cfgs: &[&CascadeConfig], lanes: &mut [(usize, Lane)], reference: &[f64], y: &mut [Vec<f64>; LANES], take_true: bool) -> bool {
+    let Some(&first) = cfgs.first() else { return false };
+    let Some(n) = kernel_order(first) else { return false };
+    if !cfgs.iter().all(|c| kernel_order(c) == Some(n) && c.decimation == first.decimation) {
+        return false;
+    }
+    macro_rules! go {
+        ($n:literal, $l:literal) => {{
+            let c: &[&CascadeConfig; $l] = cfgs.try_into().expect("L configurations");
+            let mut ls: [Lane; $l] = core::array::from_fn(|i| lanes[i].1.clone());
+            run_kernel::<$n, $l>(c, &mut ls, reference, y, take_true);
+            for (slot, l) in lanes.iter_mut().zip(ls) {
+                slot.1 = l;
+            }
+        }};
+    }
+    macro_rules! widths {
+        ($n:literal) => {
+            match cfgs.len() {
+                1 => go!($n, 1),
+                2 => go!($n, 2),
+                3 => go!($n, 3),
+                _ => go!($n, 4),
+            }
+        };
+    }
+    match n {
+        1 => widths!(1),
+        2 => widths!(2),
+        3 => widths!(3),
+        _ => widths!(4),
+    }
+    true
+}
+
 #[inline(never)]
 fn advance<const L: usize>(lanes: &mut [(usize, Lane)], reference: &[f64], y: &mut [Vec<f64>; LANES], take_true: bool) {
     let lanes: &mut [(usize, Lane); L] = lanes.try_into().expect("L lanes");
@@ -259,6 +321,291 @@ fn advance<const L: usize>(lanes: &mut [(usize, Lane)], reference: &[f64], y: &m
             countdown[l] = if update { lane.decimation - 1 } else { countdown[l] - 1 };
             let (measured, truth) = lane.tick(k as u64, r, update);
             y[l][k] = if take_true { truth } else { measured };
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// The LTI kernel: a block on a two-way spring, an ideal A/D, no computation
+// delay. Between force-loop samples the loop is then linear and
+// time-invariant; it is stepped at the servo rate (the metrics need every
+// sample) with the plant's discrete model held in the kernel's own arrays,
+// `L` points side by side in each (struct of arrays), so that the points'
+// independent chains fill the core and the compiler can pack them into
+// vector registers. The arithmetic of each point is the cascade's, operation
+// for operation (the same augmented matrix through the same `expm`, the same
+// sums in the same order): the tests hold it to `run_one` bit for bit.
+// ---------------------------------------------------------------------------
+
+/// Largest block order the LTI kernel takes (larger ones take [`Lane`]).
+const KERNEL_ORDER: usize = 4;
+
+/// Whether the LTI kernel reproduces this (validated) configuration: a
+/// block of order ≤ [`KERNEL_ORDER`], a two-way contact (always in contact:
+/// one discrete model), no anti-aliasing filter, no noise, no quantization,
+/// no computation delay.
+fn kernel_order(cfg: &CascadeConfig) -> Option<usize> {
+    let b = match cfg.plant.actuator {
+        Actuator::Block(b) => b,
+        Actuator::Motor(_) => return None,
+    };
+    let fits = matches!(cfg.inner, InnerLoop::Direct { .. })
+        && b.n <= KERNEL_ORDER
+        && !cfg.plant.contact.unilateral
+        && cfg.plant.antialias.is_none()
+        && cfg.sensor.noise_rms_n == 0.0
+        && cfg.sensor.adc_bits == 0
+        && cfg.computation_delay == 0;
+    fits.then_some(b.n)
+}
+
+/// One point's discrete model, as [`Plant::new`] discretizes a block in
+/// contact, and its initial state, as [`Plant::initial_state`] and
+/// [`Plant::hold_input`] make it.
+struct Affine<const N: usize> {
+    phi: [[f64; N]; N],
+    g_w: [f64; N],
+    g_1: [f64; N],
+    cz: [f64; N],
+    cv: [f64; N],
+    dv: f64,
+    x0: [f64; N],
+    w0: f64,
+}
+
+impl<const N: usize> Affine<N> {
+    fn new(cfg: &CascadeConfig, b: &LtiBlock) -> Option<Self> {
+        if b.n != N {
+            return None;
+        }
+        let c = cfg.plant.contact;
+        // the mechanical rows (Mech::new for a block): ż = C·A·x + C·B·w
+        let (mut cz, mut cv, mut dv) = ([0.0; N], [0.0; N], 0.0);
+        for i in 0..N {
+            cz[i] = b.c[i];
+        }
+        for i in 0..N {
+            dv += b.c[i] * b.b[i];
+            for j in 0..N {
+                cv[j] += b.c[i] * b.a[i][j];
+            }
+        }
+        let mut fx = [0.0; N];
+        for j in 0..N {
+            fx[j] = c.stiffness_n_per_mm * cz[j] + c.damping_n_s_per_mm * cv[j];
+        }
+        let fw = c.damping_n_s_per_mm * dv;
+        let f1 = -c.stiffness_n_per_mm * c.surface_mm;
+        // [A B 0; 0 0 0; 0 0 0]·dt through expm; in contact the block's load
+        // column is zero (a closed position loop is not pushed back)
+        let mut aug = Mat::zeros(N + 2);
+        for i in 0..N {
+            for j in 0..N {
+                aug.a[i][j] = b.a[i][j];
+            }
+            aug.a[i][N] = b.b[i];
+        }
+        let lm = 0.0;
+        for i in 0..N {
+            for j in 0..N {
+                aug.a[i][j] -= lm * fx[j];
+            }
+            aug.a[i][N] -= lm * fw;
+            aug.a[i][N + 1] -= lm * f1;
+        }
+        let e = expm(&aug.scale(cfg.plant.dt_s));
+        let mut phi = [[0.0; N]; N];
+        let (mut g_w, mut g_1) = ([0.0; N], [0.0; N]);
+        for i in 0..N {
+            for j in 0..N {
+                phi[i][j] = e.a[i][j];
+            }
+            g_w[i] = e.a[i][N];
+            g_1[i] = e.a[i][N + 1];
+        }
+        // at rest at z0: x = xs·z0/z1, xs the steady state for a unit input
+        let xs = solve_steady::<N>(b);
+        let z1: f64 = (0..N).map(|i| b.c[i] * xs[i]).sum();
+        let scale = if z1 != 0.0 { cfg.plant.z0_mm / z1 } else { 0.0 };
+        let mut x0 = [0.0; N];
+        for i in 0..N {
+            x0[i] = xs[i] * scale;
+        }
+        let z: f64 = (0..N).map(|i| b.c[i] * x0[i]).sum();
+        let w0 = if z1 != 0.0 { z / z1 } else { 0.0 };
+        Some(Self { phi, g_w, g_1, cz, cv, dv, x0, w0 })
+    }
+}
+
+/// `A·x = −B` by Gaussian elimination with partial pivoting, as the plant
+/// solves it for its initial state (zeros when `A` is singular).
+fn solve_steady<const N: usize>(b: &LtiBlock) -> [f64; N] {
+    let mut m = [[0.0; MAX_BLOCK_ORDER + 1]; MAX_BLOCK_ORDER];
+    for i in 0..N {
+        for j in 0..N {
+            m[i][j] = b.a[i][j];
+        }
+        m[i][N] = -b.b[i];
+    }
+    for col in 0..N {
+        let mut piv = col;
+        for r in col + 1..N {
+            if libm::fabs(m[r][col]) > libm::fabs(m[piv][col]) {
+                piv = r;
+            }
+        }
+        if m[piv][col] == 0.0 {
+            return [0.0; N];
+        }
+        m.swap(col, piv);
+        for r in 0..N {
+            if r != col {
+                let f = m[r][col] / m[col][col];
+                for c in col..=N {
+                    m[r][c] -= f * m[col][c];
+                }
+            }
+        }
+    }
+    let mut x = [0.0; N];
+    for i in 0..N {
+        x[i] = m[i][N] / m[i][i];
+    }
+    x
+}
+
+/// `L` points of order `N` in struct-of-arrays form.
+struct Kernel<const N: usize, const L: usize> {
+    phi: [[[f64; L]; N]; N],
+    g_w: [[f64; L]; N],
+    g_1: [[f64; L]; N],
+    cz: [[f64; L]; N],
+    cv: [[f64; L]; N],
+    dv: [f64; L],
+    k: [f64; L],
+    surface: [f64; L],
+    damping: [f64; L],
+    gain: [f64; L],
+    offset: [f64; L],
+    x: [[f64; L]; N],
+    w_prev: [f64; L],
+}
+
+/// Run `L` kernel points (all of order `N` and the same decimation) over
+/// `reference`: their force records into `y`, their PI, delay and fault
+/// state in `lanes` (the generic lanes' own, so that both paths share the
+/// force loop's code).
+fn run_kernel<const N: usize, const L: usize>(
+    cfgs: &[&CascadeConfig; L],
+    lanes: &mut [Lane; L],
+    reference: &[f64],
+    y: &mut [Vec<f64>; LANES],
+    take_true: bool,
+) {
+    let mut kern = Kernel::<N, L> {
+        phi: [[[0.0; L]; N]; N],
+        g_w: [[0.0; L]; N],
+        g_1: [[0.0; L]; N],
+        cz: [[0.0; L]; N],
+        cv: [[0.0; L]; N],
+        dv: [0.0; L],
+        k: [0.0; L],
+        surface: [0.0; L],
+        damping: [0.0; L],
+        gain: [0.0; L],
+        offset: [0.0; L],
+        x: [[0.0; L]; N],
+        w_prev: [0.0; L],
+    };
+    for l in 0..L {
+        let cfg = cfgs[l];
+        let Actuator::Block(b) = cfg.plant.actuator else { unreachable!("a kernel point has a block") };
+        let a = Affine::<N>::new(cfg, &b).expect("a kernel point has the kernel's order");
+        for i in 0..N {
+            for j in 0..N {
+                kern.phi[i][j][l] = a.phi[i][j];
+            }
+            kern.g_w[i][l] = a.g_w[i];
+            kern.g_1[i][l] = a.g_1[i];
+            kern.cz[i][l] = a.cz[i];
+            kern.cv[i][l] = a.cv[i];
+            kern.x[i][l] = a.x0[i];
+        }
+        kern.dv[l] = a.dv;
+        let c = cfg.plant.contact;
+        kern.k[l] = c.stiffness_n_per_mm;
+        kern.surface[l] = c.surface_mm;
+        kern.damping[l] = c.damping_n_s_per_mm;
+        kern.gain[l] = cfg.plant.sensor_gain;
+        kern.offset[l] = cfg.plant.sensor_offset;
+        kern.w_prev[l] = a.w0;
+        // the lane's force loop started from the plant's own hold input
+        debug_assert!(lanes[l].w_prev.to_bits() == a.w0.to_bits());
+        // always in contact, from the first tick
+        lanes[l].first_touch = Some(0.0);
+    }
+    // x / 1.0 is x: skip the division when every gain is one
+    if kern.gain.iter().all(|&g| g == 1.0) {
+        ticks::<N, L, true>(&mut kern, lanes, reference, y, take_true);
+    } else {
+        ticks::<N, L, false>(&mut kern, lanes, reference, y, take_true);
+    }
+}
+
+/// The ticks of [`run_kernel`]; `UNIT`: every sensor gain is 1.
+#[inline(always)]
+fn ticks<const N: usize, const L: usize, const UNIT: bool>(
+    kern: &mut Kernel<N, L>,
+    lanes: &mut [Lane; L],
+    reference: &[f64],
+    y: &mut [Vec<f64>; LANES],
+    take_true: bool,
+) {
+    let decimation = lanes[0].decimation;
+    let mut countdown = 0u64;
+    let (mut meas, mut truth) = ([0.0; L], [0.0; L]);
+    let n = reference.len();
+    let y: [&mut [f64]; L] = {
+        let mut it = y.iter_mut();
+        core::array::from_fn(|_| &mut it.next().expect("a record per lane")[..n])
+    };
+    for (k, &r) in reference.iter().enumerate() {
+        // 1. sense: the plant's outputs with the input held over the last period
+        for l in 0..L {
+            let mut z = 0.0;
+            let mut v = kern.dv[l] * kern.w_prev[l];
+            for j in 0..N {
+                z += kern.cz[j][l] * kern.x[j][l];
+                v += kern.cv[j][l] * kern.x[j][l];
+            }
+            let f = kern.k[l] * (z - kern.surface[l]) + kern.damping[l] * v;
+            let sensor = kern.gain[l] * f + kern.offset[l];
+            truth[l] = f;
+            meas[l] = if UNIT { sensor } else { sensor / kern.gain[l] };
+        }
+        for l in 0..L {
+            y[l][k] = if take_true { truth[l] } else { meas[l] };
+        }
+        // 2. the force loop, every `decimation` ticks
+        if countdown == 0 {
+            countdown = decimation;
+            for l in 0..L {
+                lanes[l].force_step(r, meas[l]);
+            }
+        }
+        countdown -= 1;
+        // 3. hold the command over the period: x ← Φ·x + Γ_w·w + Γ_1
+        let x0 = kern.x;
+        for l in 0..L {
+            let w = lanes[l].z_cmd;
+            for i in 0..N {
+                let mut acc = kern.g_w[i][l] * w + kern.g_1[i][l];
+                for j in 0..N {
+                    acc += kern.phi[i][j][l] * x0[j][l];
+                }
+                kern.x[i][l] = acc;
+            }
+            kern.w_prev[l] = w;
         }
     }
 }
@@ -427,6 +774,73 @@ mod tests {
         let at = configs.iter().position(|c| c.force_pi.output_max < 1.0).unwrap();
         let clamped = run_one(&configs[at], &reference, &spec, Signal::True, &mut buf).step.unwrap();
         assert!(clamped.final_value < 0.015 * 233.0 * 19.5 / 23.4 * 1.01 + 1e-9, "{}", clamped.final_value);
+    }
+
+    #[test]
+    fn the_lti_kernel_is_the_per_tick_cascade_bit_for_bit() {
+        let n = (2.0 / T) as usize;
+        let reference: std::vec::Vec<f64> = (0..n).map(|k| if k >= 300 { 4.0 } else { -1.0 }).collect();
+        let spec = StepSpec { t0_s: 300.0 * T, r0: -1.0, r1: 4.0, ..spec() };
+        // first-order points that differ where the paper has 1 or 0
+        let mut a = linear(2.0, 3.0);
+        a.plant.sensor_gain = 2.5;
+        a.plant.sensor_offset = 0.1;
+        let mut b = linear(6.0, 4.0);
+        b.plant.z0_mm = -0.02;
+        b.plant.contact.surface_mm = 0.03;
+        b.plant.contact.damping_n_s_per_mm = 0.4;
+        let mut c = linear(8.0, 5.0);
+        c.force_pi.output_min = -0.015;
+        c.force_pi.output_max = 0.012;
+        c.force_delay = 1;
+        let mut d = linear(1.0, 2.0);
+        d.force_pi.discretization = Discretization::Tustin;
+        d.plant.actuator = Actuator::Block(LtiBlock::first_order(30.0, 25.0).unwrap());
+        // higher orders, another period and decimation
+        let mut e = linear(3.0, 3.0);
+        e.plant.actuator = Actuator::Block(second_order());
+        e.plant.z0_mm = 0.01;
+        let mut f = e;
+        f.plant.contact.damping_n_s_per_mm = 0.2;
+        f.plant.sensor_gain = 0.5;
+        let mut g = linear(4.0, 2.0);
+        let mut third = second_order();
+        third.n = 3;
+        third.a[1][2] = 50.0;
+        third.a[2] = [0.0, 0.0, -50.0, 0.0, 0.0, 0.0];
+        third.b = [0.0, 0.0, 50.0, 0.0, 0.0, 0.0];
+        g.plant.actuator = Actuator::Block(third);
+        g.plant.dt_s = 200e-6;
+        g.decimation = 5;
+        g.force_pi = PidConfig::pi_from_zero(2.0 / 233.0, 4.0, 5.0 * 200e-6);
+        let groups: [&[CascadeConfig]; 4] = [&[a, b, c, d], &[b, d], &[e, f, e], &[g]];
+        let mut buf = LaneBuffers::with_capacity(n);
+        let mut one = Buffers::with_capacity(n);
+        for group in groups {
+            let refs: std::vec::Vec<&CascadeConfig> = group.iter().collect();
+            assert!(refs.iter().all(|c| kernel_order(c).is_some()));
+            for signal in [Signal::Measured, Signal::True] {
+                let mut out = std::vec::Vec::new();
+                run_lanes(&refs, &reference, &spec, signal, &mut buf, &mut out);
+                for (cfg, got) in group.iter().zip(&out) {
+                    let want = run_one(cfg, &reference, &spec, signal, &mut one);
+                    assert!(want.step.is_ok(), "{:?}", want.step);
+                    assert_eq!(bits(got), bits(&want), "{cfg:?}, {signal:?}");
+                }
+            }
+        }
+        // and what does not fit it takes the generic lanes
+        let mut noisy = a;
+        noisy.sensor.noise_rms_n = 0.01;
+        let mut one_way = a;
+        one_way.plant.contact.unilateral = true;
+        let mut filtered = a;
+        filtered.plant.antialias = Some(AntiAliasConfig { order: 2, cutoff_hz: 300.0 });
+        let mut delayed = a;
+        delayed.computation_delay = 2;
+        for cfg in [noisy, one_way, filtered, delayed] {
+            assert!(kernel_order(&cfg).is_none() && fits(&cfg));
+        }
     }
 
     #[test]

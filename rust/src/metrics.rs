@@ -105,6 +105,13 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
     if n < 2 {
         return Err(ConfigError::data("t", n as f64, Requirement::Consistent("needs at least 2 samples")));
     }
+    let dr = spec.r1 - spec.r0;
+    let s = if dr > 0.0 { 1.0 } else { -1.0 };
+    let start = t.iter().position(|&tk| tk >= spec.t0_s).unwrap_or(n - 1);
+    // One pass over the record: check it, and from `start` on find the peak
+    // in the step direction and the undershoot below y0 (the first sample of
+    // the largest value is the peak).
+    let (mut peak, mut peak_t, mut under) = (f64::NEG_INFINITY, spec.t0_s, 0.0f64);
     for k in 0..n {
         if !t[k].is_finite() {
             return Err(ConfigError::data("t", t[k], Requirement::Finite));
@@ -115,8 +122,15 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
         if k > 0 && !(t[k] > t[k - 1]) {
             return Err(ConfigError::data("t", t[k], Requirement::Consistent("must be strictly increasing")));
         }
+        if k >= start {
+            let v = s * y[k];
+            if v > peak {
+                peak = v;
+                peak_t = t[k];
+            }
+            under = under.max(-s * (y[k] - spec.y0));
+        }
     }
-    let dr = spec.r1 - spec.r0;
     if !(dr.abs() > 0.0) || !dr.is_finite() {
         return Err(ConfigError::new("step", dr, Requirement::Consistent("the reference must change (r1 != r0)")));
     }
@@ -140,8 +154,6 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
     let drift = window_drift(&t[first..], &y[first..]);
 
     let change = y_inf - spec.y0;
-    let s = if dr > 0.0 { 1.0 } else { -1.0 };
-    let start = t.iter().position(|&tk| tk >= spec.t0_s).unwrap_or(n - 1);
 
     let crossing = |frac: f64| -> f64 {
         let level = spec.y0 + frac * change;
@@ -161,29 +173,15 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
     let t10 = crossing(0.1);
     let t90 = crossing(0.9);
 
-    // peak in the step direction, and undershoot below y0
-    let (mut peak, mut peak_t, mut under) = (f64::NEG_INFINITY, spec.t0_s, 0.0f64);
-    for k in start..n {
-        let v = s * y[k];
-        if v > peak {
-            peak = v;
-            peak_t = t[k];
-        }
-        under = under.max(-s * (y[k] - spec.y0));
-    }
     let peak_value = s * peak;
     let denom = change.abs();
     let overshoot = if denom > 0.0 { 100.0 * (s * (peak_value - y_inf)).max(0.0) / denom } else { f64::NAN };
     let undershoot = if denom > 0.0 { 100.0 * under / denom } else { f64::NAN };
 
-    // settling: last sample outside the band, then the exit crossing
+    // settling: last sample outside the band (searched from the end), then
+    // the exit crossing
     let band = spec.band * dr.abs();
-    let mut last_out = None;
-    for k in start..n {
-        if (y[k] - y_inf).abs() > band {
-            last_out = Some(k);
-        }
-    }
+    let last_out = (start..n).rev().find(|&k| (y[k] - y_inf).abs() > band);
     let settling = match last_out {
         _ if drift.abs() > band => f64::NAN,
         None => 0.0,
