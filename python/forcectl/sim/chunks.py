@@ -14,13 +14,19 @@ the chunking.
 
 The executor is the engine; this module only cuts, submits, counts and
 reassembles (no scheduler of its own).
+
+:func:`point_configs` builds the points' configurations for either path:
+each point's overrides validated as :meth:`forcectl.config.Rig.with_overrides`
+validates them, with the same errors. A sweep over the force PI's zero and
+loop gain (the paper's Figure 9 and 10 grids) validates each distinct value
+once and varies only the PI's gains of one base configuration.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TextIO
 
@@ -32,14 +38,109 @@ from .._progress import Progress
 from ..errors import ConfigError
 
 if TYPE_CHECKING:
-    from .build import CascadeConfig
+    from ..config import Rig
+    from .build import CascadeConfig, Fidelity
 
-__all__ = ["DEFAULT_CHUNKS", "SweepChunk", "as_executor", "run_chunk", "run_chunks"]
+__all__ = ["DEFAULT_CHUNKS", "FORCE_LAW_KEYS", "SweepChunk", "as_executor", "point_configs", "run_chunk", "run_chunks"]
 
 #: A sweep on an executor is cut into this many chunks by default (fewer when
 #: there are fewer points): enough to balance a few dozen workers and to show
 #: progress, few enough that the per-chunk cost (pickling, a job) stays small.
 DEFAULT_CHUNKS = 64
+
+#: The keys :func:`point_configs` varies without rebuilding the rig: the
+#: force PI as the paper gives it, Kp = loop_gain / contact stiffness and
+#: Ki = Kp * zero. They enter the rig's checks only through the loop gain,
+#: the zero and the pair's Ki (its overflow); in the configuration only
+#: through the force PI's ``kp`` and ``ki``.
+FORCE_LAW_KEYS = ("force_loop.loop_gain", "force_loop.zero")
+
+
+def point_configs(
+    rig: Rig, points: Sequence[Mapping[str, Any]], fidelity: Fidelity
+) -> tuple[list[CascadeConfig], list[int], list[str | None]]:
+    """The cascade configuration of each point: the rig with the point's overrides.
+
+    Parameters
+    ----------
+    rig : forcectl.config.Rig
+        The base rig.
+    points : sequence of mapping of str to value
+        Each point's dotted-key overrides.
+    fidelity : {"physical", "linear"}
+        The model.
+
+    Returns
+    -------
+    configs : list of CascadeConfig
+        The configurations of the valid points, in order
+        (:func:`forcectl.sim.build.cascade_config` of
+        ``rig.with_overrides(point)``, the same dicts).
+    index : list of int
+        The point each configuration belongs to.
+    errors : list of str or None
+        Per point: None, or why its overrides were refused (the message of
+        :meth:`~forcectl.config.Rig.with_overrides`).
+
+    Notes
+    -----
+    When every point overrides only :data:`FORCE_LAW_KEYS` of a rig whose
+    PI is given by loop gain and zero, each distinct value is validated once
+    through :meth:`~forcectl.config.Rig.with_overrides`, and a point whose
+    values all passed (and whose ``Kp * zero`` is finite) is the base
+    configuration with the PI's ``kp`` and ``ki`` of its rig. Any other point
+    (a refused value, an overflow, another key) is built in full, so its
+    error is the one a single run reports.
+    """
+    from .build import cascade_config
+
+    def full(point: Mapping[str, Any]) -> CascadeConfig:
+        return cascade_config(rig.with_overrides(point), fidelity)
+
+    configs: list[CascadeConfig] = []
+    index: list[int] = []
+    errors: list[str | None] = [None] * len(points)
+    fl = rig.force_loop
+    fast = (
+        fl.law == "pi"
+        and fl.loop_gain is not None
+        and fl.zero is not None
+        and all(k in FORCE_LAW_KEYS for p in points for k in p)
+    )
+    base = cascade_config(rig, fidelity) if fast and points else None
+    # (key, value) -> the rig's Kp (loop gain) or zero after validation, or None when refused
+    checked: dict[tuple[str, str], float | None] = {}
+
+    def value_of(key: str, v: Any) -> float | None:
+        if type(v) not in (int, float):  # bool, str, None, ...: the full path judges them
+            return None
+        memo = (key, repr(v))
+        if memo not in checked:
+            try:
+                one = rig.with_overrides({key: v})
+            except (ConfigError, ValueError):
+                checked[memo] = None
+            else:
+                checked[memo] = one.force_loop_kp_mm_per_n if key == FORCE_LAW_KEYS[0] else one.force_loop.zero
+        return checked[memo]
+
+    for i, point in enumerate(points):
+        cfg: CascadeConfig | None = None
+        if base is not None:
+            # a key left out keeps the rig's value (None in a point removes it: the full path)
+            g, z = FORCE_LAW_KEYS
+            kp = value_of(g, point[g]) if g in point else rig.force_loop_kp_mm_per_n
+            zero = value_of(z, point[z]) if z in point else fl.zero
+            if kp is not None and zero is not None:
+                ki = kp * zero  # Rig.force_loop_ki_mm_per_n_s of the point's rig
+                if math.isfinite(ki):
+                    cfg = {**base, "force_pi": {**base["force_pi"], "kp": kp, "ki": ki}}
+        try:
+            configs.append(cfg if cfg is not None else full(point))
+            index.append(i)
+        except (ConfigError, ValueError) as e:
+            errors[i] = str(e)
+    return configs, index, errors
 
 
 @dataclass(frozen=True)

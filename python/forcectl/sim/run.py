@@ -17,7 +17,7 @@ from .. import _native
 from .._progress import Progress
 from ..config import MAX_SIMULATED_SAMPLES, MEMORY_CAP_BYTES, SIM_BYTES_PER_SERVO_SAMPLE, Rig
 from ..errors import ConfigError
-from .build import CascadeConfig, Fidelity, cascade_config
+from .build import Fidelity, cascade_config
 from .metrics import (
     ACTUATOR_METRIC_KEYS,
     JudgedOn,
@@ -680,19 +680,10 @@ def sweep_points(
     # SimResult.duration_s does, so that a point equals its single run
     window = _final_window(float(t[-1] - t[0] + (t[1] - t[0])))
 
-    errors: list[str | None] = [None] * len(plain)
-    configs: list[CascadeConfig] = []
-    index: list[int] = []
-    no_amplifier: list[int] = []
-    for i, point in enumerate(plain):
-        try:
-            cfg = cascade_config(rig.with_overrides(point), fid)
-            configs.append(cfg)
-            index.append(i)
-            if cfg["inner"]["kind"] != "position":
-                no_amplifier.append(i)
-        except (ConfigError, ValueError) as e:
-            errors[i] = str(e)
+    from .chunks import point_configs
+
+    configs, index, errors = point_configs(rig, plain, fid)
+    no_amplifier = [i for i, cfg in zip(index, configs) if cfg["inner"]["kind"] != "position"]
     start = time.perf_counter()
     out: dict[str, Any] = {}
     if configs and executor is not None:
