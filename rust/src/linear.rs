@@ -32,9 +32,10 @@
 //! actuator metrics are zero (no voltage, current or power, never limited),
 //! as `run_one` computes them from its all-NaN columns.
 
+use std::boxed::Box;
 use std::vec::Vec;
 
-use crate::adc::AdcChannel;
+use crate::adc::{AdcChannel, AdcScale};
 use crate::cascade::{faults, Cascade, CascadeConfig, InnerLoop, MAX_DELAY, MAX_FORCE_DELAY};
 use crate::error::ConfigError;
 use crate::linalg::{expm, Mat};
@@ -56,7 +57,9 @@ pub fn fits(cfg: &CascadeConfig) -> bool {
 /// One point's model and state.
 #[derive(Clone)]
 struct Lane {
-    plant: Plant,
+    // only for the generic lanes (the LTI kernel has its own arrays); boxed:
+    // a lane moves by pointer, its ~5 KB of matrices stay put
+    plant: Option<Box<Plant>>,
     pi: Pid,
     adc: AdcChannel,
     // no noise and no quantization: the A/D only divides by the gain (by
@@ -83,12 +86,15 @@ struct Lane {
 
 impl Lane {
     /// The cascade's validation (its errors), then its initial state as
-    /// [`Cascade::initial_state`] makes it.
-    fn new(cfg: &CascadeConfig) -> Result<Self, ConfigError> {
-        let cascade = Cascade::new(*cfg)?;
-        let plant = cascade.plant().clone();
+    /// [`Cascade::initial_state`] makes it; with the plant when `with_plant`.
+    fn new(cfg: &CascadeConfig, known: &mut Option<Validated>, with_plant: bool) -> Result<Self, ConfigError> {
+        let plant: &Plant = validate(cfg, known)?;
+        let adc = AdcChannel::new(
+            AdcScale::new(cfg.sensor.adc_bits, cfg.sensor.adc_range_n, cfg.plant.sensor_gain)?,
+            cfg.sensor.noise_rms_n,
+            "sensor.noise_rms_n",
+        )?;
         let pi = Pid::new(cfg.force_pi)?;
-        let adc = AdcChannel::new(*cascade.adc(), cfg.sensor.noise_rms_n, "sensor.noise_rms_n")?;
         let ps = plant.initial_state();
         let w0 = plant.hold_input(&ps);
         // a direct block starts holding the command that keeps it at z0
@@ -104,7 +110,7 @@ impl Lane {
             computation_delay: cfg.computation_delay as usize,
             unilateral: cfg.plant.contact.unilateral,
             dt: cfg.plant.dt_s,
-            plant,
+            plant: with_plant.then(|| Box::new(plant.clone())),
             pi,
             adc,
             ps,
@@ -153,9 +159,11 @@ impl Lane {
     /// fifth of the tick).
     #[inline(always)]
     fn tick(&mut self, k: u64, r: f64, force_update: bool) -> (f64, f64) {
-        let o = self.plant.outputs(&self.ps, self.w_prev);
+        // out of the lane while it ticks (a box: a pointer moves)
+        let plant = self.plant.take().expect("a generic lane has its plant");
+        let o = plant.outputs(&self.ps, self.w_prev);
         let measured = match self.ideal_adc {
-            Some(g) if g == 1.0 => o.sensor,
+            Some(1.0) => o.sensor,
             Some(g) => o.sensor / g,
             None => {
                 let sample = self.adc.sample(o.sensor, &mut self.rng, 0.0, None);
@@ -179,11 +187,37 @@ impl Lane {
             self.delay_head = (self.delay_head + 1) % self.computation_delay;
             out
         };
-        let contact = !self.unilateral || self.plant.outputs(&self.ps, w).contact;
-        self.plant.advance(&mut self.ps, w, contact);
+        let contact = !self.unilateral || plant.outputs(&self.ps, w).contact;
+        plant.advance(&mut self.ps, w, contact);
+        self.plant = Some(plant);
         self.w_prev = w;
         (measured, o.force_n)
     }
+}
+
+/// The last configuration [`Cascade::new`] accepted on this thread, and its plant.
+pub struct Validated {
+    cfg: CascadeConfig,
+    plant: Box<Plant>,
+}
+
+/// [`Cascade::new`]'s verdict on `cfg`, and its plant. A configuration that
+/// differs from the last accepted one only in the force PI's gains and
+/// limits (the same period: a sweep over the PI) passes every check that one
+/// passed; of its own only [`Pid::new`] is left, the same call
+/// [`Cascade::new`] makes, so the discretization and the rest are not
+/// repeated. Anything else, and every refusal, is [`Cascade::new`]'s own.
+fn validate<'a>(cfg: &CascadeConfig, known: &'a mut Option<Validated>) -> Result<&'a Plant, ConfigError> {
+    let same = known.as_ref().is_some_and(|k| {
+        CascadeConfig { force_pi: cfg.force_pi, ..k.cfg } == *cfg
+            && k.cfg.force_pi.dt_s.to_bits() == cfg.force_pi.dt_s.to_bits()
+            && Pid::new(cfg.force_pi).is_ok()
+    });
+    if !same {
+        let cascade = Cascade::new(*cfg)?;
+        *known = Some(Validated { cfg: *cfg, plant: Box::new(cascade.plant().clone()) });
+    }
+    Ok(&known.as_ref().expect("a validated configuration").plant)
 }
 
 /// Reusable buffers of [`run_lanes`]: one force record per lane, the times
@@ -193,6 +227,8 @@ pub struct LaneBuffers {
     t: Vec<f64>,
     t_dt: f64,
     scratch: Vec<f64>,
+    known: Option<Validated>,
+    affine: Option<(crate::plant::PlantConfig, Affine)>,
 }
 
 impl LaneBuffers {
@@ -203,6 +239,8 @@ impl LaneBuffers {
             t: Vec::with_capacity(n),
             t_dt: f64::NAN,
             scratch: std::vec![0.0; n],
+            known: None,
+            affine: None,
         }
     }
 }
@@ -225,8 +263,10 @@ pub fn run_lanes(
     let n = reference.len();
     let mut lanes: Vec<(usize, Lane)> = Vec::with_capacity(LANES);
     let first = out.len();
+    // the LTI kernel needs no plant of the lanes'
+    let with_plant = !uniform(cfgs);
     for (i, cfg) in cfgs.iter().enumerate() {
-        match Lane::new(cfg) {
+        match Lane::new(cfg, &mut buf.known, with_plant) {
             Ok(l) => lanes.push((i, l)),
             Err(e) => out.push(SweepPoint { step: Err(e), actuator: ActuatorMetrics::default(), faults: 0 }),
         }
@@ -240,7 +280,7 @@ pub fn run_lanes(
     }
     let take_true = signal == Signal::True;
     let good: Vec<&CascadeConfig> = lanes.iter().map(|(i, _)| cfgs[*i]).collect();
-    if !kernel(&good, &mut lanes, reference, &mut buf.y, take_true) {
+    if !kernel(&good, &mut lanes, reference, &mut buf.y, &mut buf.affine, take_true) {
         match lanes.len() {
             0 => {}
             1 => advance::<1>(&mut lanes, reference, &mut buf.y, take_true),
@@ -274,22 +314,31 @@ pub fn run_lanes(
     }
 }
 
-/// Run the points on the LTI kernel when every one of them fits it with the
-/// same order and decimation; false (nothing run) otherwise.
-fn kernel(cfgs: &[&CascadeConfig], lanes: &mut [(usize, Lane)], reference: &[f64], y: &mut [Vec<f64>; LANES], take_true: bool) -> bool {
+/// Every one of `cfgs` fits the LTI kernel with the same order and decimation.
+fn uniform(cfgs: &[&CascadeConfig]) -> bool {
     let Some(&first) = cfgs.first() else { return false };
     let Some(n) = kernel_order(first) else { return false };
-    if !cfgs.iter().all(|c| kernel_order(c) == Some(n) && c.decimation == first.decimation) {
+    cfgs.iter().all(|c| kernel_order(c) == Some(n) && c.decimation == first.decimation)
+}
+
+/// Run the points on the LTI kernel when every one of them fits it with the
+/// same order and decimation; false (nothing run) otherwise.
+fn kernel(
+    cfgs: &[&CascadeConfig],
+    lanes: &mut [(usize, Lane)],
+    reference: &[f64],
+    y: &mut [Vec<f64>; LANES],
+    affine: &mut Option<(crate::plant::PlantConfig, Affine)>,
+    take_true: bool,
+) -> bool {
+    if !uniform(cfgs) {
         return false;
     }
+    let n = kernel_order(cfgs[0]).expect("a kernel order");
     macro_rules! go {
         ($n:literal, $l:literal) => {{
             let c: &[&CascadeConfig; $l] = cfgs.try_into().expect("L configurations");
-            let mut ls: [Lane; $l] = core::array::from_fn(|i| lanes[i].1.clone());
-            run_kernel::<$n, $l>(c, &mut ls, reference, y, take_true);
-            for (slot, l) in lanes.iter_mut().zip(ls) {
-                slot.1 = l;
-            }
+            run_kernel::<$n, $l>(c, lanes, reference, y, affine, take_true);
         }};
     }
     macro_rules! widths {
@@ -361,115 +410,107 @@ fn kernel_order(cfg: &CascadeConfig) -> Option<usize> {
 
 /// One point's discrete model, as [`Plant::new`] discretizes a block in
 /// contact, and its initial state, as [`Plant::initial_state`] and
-/// [`Plant::hold_input`] make it.
-struct Affine<const N: usize> {
-    phi: [[f64; N]; N],
-    g_w: [f64; N],
-    g_1: [f64; N],
-    cz: [f64; N],
-    cv: [f64; N],
+/// [`Plant::hold_input`] make it (order `n`, the leading entries).
+#[derive(Clone, Copy)]
+struct Affine {
+    phi: [[f64; KERNEL_ORDER]; KERNEL_ORDER],
+    g_w: [f64; KERNEL_ORDER],
+    g_1: [f64; KERNEL_ORDER],
+    cz: [f64; KERNEL_ORDER],
+    cv: [f64; KERNEL_ORDER],
     dv: f64,
-    x0: [f64; N],
+    x0: [f64; KERNEL_ORDER],
     w0: f64,
 }
 
-impl<const N: usize> Affine<N> {
-    fn new(cfg: &CascadeConfig, b: &LtiBlock) -> Option<Self> {
-        if b.n != N {
-            return None;
-        }
+impl Affine {
+    fn new(cfg: &CascadeConfig, b: &LtiBlock) -> Self {
+        let n = b.n;
         let c = cfg.plant.contact;
         // the mechanical rows (Mech::new for a block): ż = C·A·x + C·B·w
-        let (mut cz, mut cv, mut dv) = ([0.0; N], [0.0; N], 0.0);
-        for i in 0..N {
-            cz[i] = b.c[i];
-        }
-        for i in 0..N {
+        let (mut cz, mut cv, mut dv) = ([0.0; KERNEL_ORDER], [0.0; KERNEL_ORDER], 0.0);
+        cz[..n].copy_from_slice(&b.c[..n]);
+        for i in 0..n {
             dv += b.c[i] * b.b[i];
-            for j in 0..N {
+            for j in 0..n {
                 cv[j] += b.c[i] * b.a[i][j];
             }
         }
-        let mut fx = [0.0; N];
-        for j in 0..N {
+        let mut fx = [0.0; KERNEL_ORDER];
+        for j in 0..n {
             fx[j] = c.stiffness_n_per_mm * cz[j] + c.damping_n_s_per_mm * cv[j];
         }
         let fw = c.damping_n_s_per_mm * dv;
         let f1 = -c.stiffness_n_per_mm * c.surface_mm;
         // [A B 0; 0 0 0; 0 0 0]·dt through expm; in contact the block's load
         // column is zero (a closed position loop is not pushed back)
-        let mut aug = Mat::zeros(N + 2);
-        for i in 0..N {
-            for j in 0..N {
-                aug.a[i][j] = b.a[i][j];
-            }
-            aug.a[i][N] = b.b[i];
+        let mut aug = Mat::zeros(n + 2);
+        for i in 0..n {
+            aug.a[i][..n].copy_from_slice(&b.a[i][..n]);
+            aug.a[i][n] = b.b[i];
         }
         let lm = 0.0;
-        for i in 0..N {
-            for j in 0..N {
+        for i in 0..n {
+            for j in 0..n {
                 aug.a[i][j] -= lm * fx[j];
             }
-            aug.a[i][N] -= lm * fw;
-            aug.a[i][N + 1] -= lm * f1;
+            aug.a[i][n] -= lm * fw;
+            aug.a[i][n + 1] -= lm * f1;
         }
         let e = expm(&aug.scale(cfg.plant.dt_s));
-        let mut phi = [[0.0; N]; N];
-        let (mut g_w, mut g_1) = ([0.0; N], [0.0; N]);
-        for i in 0..N {
-            for j in 0..N {
-                phi[i][j] = e.a[i][j];
-            }
-            g_w[i] = e.a[i][N];
-            g_1[i] = e.a[i][N + 1];
+        let mut phi = [[0.0; KERNEL_ORDER]; KERNEL_ORDER];
+        let (mut g_w, mut g_1) = ([0.0; KERNEL_ORDER], [0.0; KERNEL_ORDER]);
+        for i in 0..n {
+            phi[i][..n].copy_from_slice(&e.a[i][..n]);
+            g_w[i] = e.a[i][n];
+            g_1[i] = e.a[i][n + 1];
         }
         // at rest at z0: x = xs·z0/z1, xs the steady state for a unit input
-        let xs = solve_steady::<N>(b);
-        let z1: f64 = (0..N).map(|i| b.c[i] * xs[i]).sum();
+        let xs = solve_steady(b);
+        let z1: f64 = (0..n).map(|i| b.c[i] * xs[i]).sum();
         let scale = if z1 != 0.0 { cfg.plant.z0_mm / z1 } else { 0.0 };
-        let mut x0 = [0.0; N];
-        for i in 0..N {
+        let mut x0 = [0.0; KERNEL_ORDER];
+        for i in 0..n {
             x0[i] = xs[i] * scale;
         }
-        let z: f64 = (0..N).map(|i| b.c[i] * x0[i]).sum();
+        let z: f64 = (0..n).map(|i| b.c[i] * x0[i]).sum();
         let w0 = if z1 != 0.0 { z / z1 } else { 0.0 };
-        Some(Self { phi, g_w, g_1, cz, cv, dv, x0, w0 })
+        Self { phi, g_w, g_1, cz, cv, dv, x0, w0 }
     }
 }
 
 /// `A·x = −B` by Gaussian elimination with partial pivoting, as the plant
 /// solves it for its initial state (zeros when `A` is singular).
-fn solve_steady<const N: usize>(b: &LtiBlock) -> [f64; N] {
+fn solve_steady(b: &LtiBlock) -> [f64; MAX_BLOCK_ORDER] {
+    let n = b.n;
     let mut m = [[0.0; MAX_BLOCK_ORDER + 1]; MAX_BLOCK_ORDER];
-    for i in 0..N {
-        for j in 0..N {
-            m[i][j] = b.a[i][j];
-        }
-        m[i][N] = -b.b[i];
+    for i in 0..n {
+        m[i][..n].copy_from_slice(&b.a[i][..n]);
+        m[i][n] = -b.b[i];
     }
-    for col in 0..N {
+    for col in 0..n {
         let mut piv = col;
-        for r in col + 1..N {
+        for r in col + 1..n {
             if libm::fabs(m[r][col]) > libm::fabs(m[piv][col]) {
                 piv = r;
             }
         }
         if m[piv][col] == 0.0 {
-            return [0.0; N];
+            return [0.0; MAX_BLOCK_ORDER];
         }
         m.swap(col, piv);
-        for r in 0..N {
+        for r in 0..n {
             if r != col {
                 let f = m[r][col] / m[col][col];
-                for c in col..=N {
+                for c in col..=n {
                     m[r][c] -= f * m[col][c];
                 }
             }
         }
     }
-    let mut x = [0.0; N];
-    for i in 0..N {
-        x[i] = m[i][N] / m[i][i];
+    let mut x = [0.0; MAX_BLOCK_ORDER];
+    for i in 0..n {
+        x[i] = m[i][n] / m[i][i];
     }
     x
 }
@@ -497,9 +538,10 @@ struct Kernel<const N: usize, const L: usize> {
 /// force loop's code).
 fn run_kernel<const N: usize, const L: usize>(
     cfgs: &[&CascadeConfig; L],
-    lanes: &mut [Lane; L],
+    lanes: &mut [(usize, Lane)],
     reference: &[f64],
     y: &mut [Vec<f64>; LANES],
+    affine: &mut Option<(crate::plant::PlantConfig, Affine)>,
     take_true: bool,
 ) {
     let mut kern = Kernel::<N, L> {
@@ -520,7 +562,15 @@ fn run_kernel<const N: usize, const L: usize>(
     for l in 0..L {
         let cfg = cfgs[l];
         let Actuator::Block(b) = cfg.plant.actuator else { unreachable!("a kernel point has a block") };
-        let a = Affine::<N>::new(cfg, &b).expect("a kernel point has the kernel's order");
+        // the model depends on the plant only: a sweep over the PI discretizes it once
+        let a = match affine {
+            Some((p, a)) if *p == cfg.plant => *a,
+            _ => {
+                let a = Affine::new(cfg, &b);
+                *affine = Some((cfg.plant, a));
+                a
+            }
+        };
         for i in 0..N {
             for j in 0..N {
                 kern.phi[i][j][l] = a.phi[i][j];
@@ -540,9 +590,10 @@ fn run_kernel<const N: usize, const L: usize>(
         kern.offset[l] = cfg.plant.sensor_offset;
         kern.w_prev[l] = a.w0;
         // the lane's force loop started from the plant's own hold input
-        debug_assert!(lanes[l].w_prev.to_bits() == a.w0.to_bits());
+        debug_assert!(lanes[l].1.w_prev.to_bits() == a.w0.to_bits());
+        debug_assert!(b.n == N);
         // always in contact, from the first tick
-        lanes[l].first_touch = Some(0.0);
+        lanes[l].1.first_touch = Some(0.0);
     }
     // x / 1.0 is x: skip the division when every gain is one
     if kern.gain.iter().all(|&g| g == 1.0) {
@@ -556,12 +607,13 @@ fn run_kernel<const N: usize, const L: usize>(
 #[inline(always)]
 fn ticks<const N: usize, const L: usize, const UNIT: bool>(
     kern: &mut Kernel<N, L>,
-    lanes: &mut [Lane; L],
+    lanes: &mut [(usize, Lane)],
     reference: &[f64],
     y: &mut [Vec<f64>; LANES],
     take_true: bool,
 ) {
-    let decimation = lanes[0].decimation;
+    let lanes: &mut [(usize, Lane); L] = lanes.try_into().expect("L lanes");
+    let decimation = lanes[0].1.decimation;
     let mut countdown = 0u64;
     let (mut meas, mut truth) = ([0.0; L], [0.0; L]);
     let n = reference.len();
@@ -590,14 +642,14 @@ fn ticks<const N: usize, const L: usize, const UNIT: bool>(
         if countdown == 0 {
             countdown = decimation;
             for l in 0..L {
-                lanes[l].force_step(r, meas[l]);
+                lanes[l].1.force_step(r, meas[l]);
             }
         }
         countdown -= 1;
         // 3. hold the command over the period: x ← Φ·x + Γ_w·w + Γ_1
         let x0 = kern.x;
         for l in 0..L {
-            let w = lanes[l].z_cmd;
+            let w = lanes[l].1.z_cmd;
             for i in 0..N {
                 let mut acc = kern.g_w[i][l] * w + kern.g_1[i][l];
                 for j in 0..N {
@@ -726,13 +778,13 @@ mod tests {
         v
     }
 
-    fn bits(p: &SweepPoint) -> (std::vec::Vec<u64>, u8, Option<&'static str>) {
+    fn bits(p: &SweepPoint) -> (std::vec::Vec<u64>, u8, Option<std::string::String>) {
         let mut b: std::vec::Vec<u64> = match &p.step {
             Ok(m) => m.values().iter().map(|v| v.to_bits()).collect(),
             Err(_) => std::vec::Vec::new(),
         };
         b.extend(p.actuator.values().iter().map(|v| v.to_bits()));
-        (b, p.faults, p.step.as_ref().err().map(|e| e.field))
+        (b, p.faults, p.step.as_ref().err().map(|e| std::format!("{e} [{}]", e.field)))
     }
 
     fn spec() -> StepSpec {
@@ -840,6 +892,40 @@ mod tests {
         delayed.computation_delay = 2;
         for cfg in [noisy, one_way, filtered, delayed] {
             assert!(kernel_order(&cfg).is_none() && fits(&cfg));
+        }
+    }
+
+    #[test]
+    fn a_sweep_over_the_pi_reuses_the_validation_and_keeps_every_refusal() {
+        // neighbours that differ only in the force PI skip the cascade's
+        // discretization; a PI that does not build, a PI of another period
+        // and another plant are still judged by Cascade::new itself
+        let n = 3000;
+        let reference = std::vec![5.0; n];
+        let mut nan_gain = linear(2.0, 3.0);
+        nan_gain.force_pi.kp = f64::NAN;
+        let mut other_period = linear(2.0, 3.0);
+        other_period.force_pi.dt_s *= 2.0;
+        let mut limits = linear(2.0, 3.0);
+        limits.force_pi.output_min = 1.0;
+        limits.force_pi.output_max = -1.0;
+        let mut stiffer = linear(2.0, 3.0);
+        stiffer.plant.contact.stiffness_n_per_mm = 400.0;
+        let mut bad_plant = linear(2.0, 3.0);
+        bad_plant.plant.dt_s = -1.0;
+        let configs = [
+            linear(2.0, 3.0), linear(5.0, 1.0), nan_gain, linear(1.0, 2.0), other_period, limits, stiffer,
+            linear(3.0, 3.0), bad_plant, linear(4.0, 4.0), motor_rig(), linear(6.0, 2.0),
+        ];
+        let mut one = Buffers::with_capacity(n);
+        for threads in [1, 2] {
+            let (p, c) = (AtomicUsize::new(0), AtomicBool::new(false));
+            let got = sweep(&configs, &reference, &spec(), Signal::Measured, threads, &p, &c);
+            for (i, (cfg, g)) in configs.iter().zip(&got).enumerate() {
+                assert_eq!(bits(g), bits(&run_one(cfg, &reference, &spec(), Signal::Measured, &mut one)), "{i}");
+            }
+            let refused: std::vec::Vec<usize> = (0..configs.len()).filter(|&i| got[i].step.is_err()).collect();
+            assert_eq!(refused, [2, 4, 5, 8]);
         }
     }
 

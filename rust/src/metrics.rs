@@ -108,29 +108,8 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
     let dr = spec.r1 - spec.r0;
     let s = if dr > 0.0 { 1.0 } else { -1.0 };
     let start = t.iter().position(|&tk| tk >= spec.t0_s).unwrap_or(n - 1);
-    // One pass over the record: check it, and from `start` on find the peak
-    // in the step direction and the undershoot below y0 (the first sample of
-    // the largest value is the peak).
-    let (mut peak, mut peak_t, mut under) = (f64::NEG_INFINITY, spec.t0_s, 0.0f64);
-    for k in 0..n {
-        if !t[k].is_finite() {
-            return Err(ConfigError::data("t", t[k], Requirement::Finite));
-        }
-        if !y[k].is_finite() {
-            return Err(ConfigError::data("y", y[k], Requirement::Finite));
-        }
-        if k > 0 && !(t[k] > t[k - 1]) {
-            return Err(ConfigError::data("t", t[k], Requirement::Consistent("must be strictly increasing")));
-        }
-        if k >= start {
-            let v = s * y[k];
-            if v > peak {
-                peak = v;
-                peak_t = t[k];
-            }
-            under = under.max(-s * (y[k] - spec.y0));
-        }
-    }
+    check_record(t, y)?;
+    let (peak, peak_t, under) = extremes(&t[start..], &y[start..], s, spec.y0, spec.t0_s);
     if !(dr.abs() > 0.0) || !dr.is_finite() {
         return Err(ConfigError::new("step", dr, Requirement::Consistent("the reference must change (r1 != r0)")));
     }
@@ -181,7 +160,13 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
     // settling: last sample outside the band (searched from the end), then
     // the exit crossing
     let band = spec.band * dr.abs();
-    let last_out = (start..n).rev().find(|&k| (y[k] - y_inf).abs() > band);
+    let outside = |k: usize| (y[k] - y_inf).abs() > band;
+    // whole blocks of samples in the band are skipped without a branch each
+    let mut end = n;
+    while end >= start + 8 && !y[end - 8..end].iter().fold(false, |any, &v| any | ((v - y_inf).abs() > band)) {
+        end -= 8;
+    }
+    let last_out = (start..end).rev().find(|&k| outside(k));
     let settling = match last_out {
         _ if drift.abs() > band => f64::NAN,
         None => 0.0,
@@ -208,6 +193,104 @@ pub fn step_metrics(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) 
         steady_state_error_pct: 100.0 * sse / dr.abs(),
         final_drift: drift,
     })
+}
+
+/// Every `t` and `y` finite and `t` strictly increasing; the first
+/// offending sample's error otherwise. (One branch-free pass decides; only
+/// a bad record is searched for its first fault.)
+fn check_record(t: &[f64], y: &[f64]) -> Result<(), ConfigError> {
+    let mut ok = t[0].is_finite() & y[0].is_finite();
+    for k in 1..t.len() {
+        ok &= t[k].is_finite() & y[k].is_finite() & (t[k] > t[k - 1]);
+    }
+    if ok {
+        return Ok(());
+    }
+    for k in 0..t.len() {
+        if !t[k].is_finite() {
+            return Err(ConfigError::data("t", t[k], Requirement::Finite));
+        }
+        if !y[k].is_finite() {
+            return Err(ConfigError::data("y", y[k], Requirement::Finite));
+        }
+        if k > 0 && !(t[k] > t[k - 1]) {
+            return Err(ConfigError::data("t", t[k], Requirement::Consistent("must be strictly increasing")));
+        }
+    }
+    Ok(())
+}
+
+/// The peak in the step direction `s` (its value, `s·y`, and time: the
+/// first sample of the largest value), and the undershoot below `y0`
+/// (`max(0, max −s·(y − y0))`) of a finite record; `(−∞, t0, 0)` when empty.
+///
+/// The same numbers, to the bit, as the sequential scan
+/// `if s·y > peak { peak = s·y }`, `under = under.max(−s·(y − y0))`: the
+/// maxima are taken in four interleaved partial maxima (no chain from one
+/// sample to the next), then the peak is the first sample equal to the
+/// largest value, and the undershoot that value when it is non-zero; a
+/// largest value of zero folds the zero samples in order, as the scan does
+/// (which zero it keeps is a matter of `max`'s operand order).
+fn extremes(t: &[f64], y: &[f64], s: f64, y0: f64, t0: f64) -> (f64, f64, f64) {
+    const W: usize = 4;
+    let n = y.len();
+    let (mut top, mut low) = ([f64::NEG_INFINITY; W], [f64::NEG_INFINITY; W]);
+    // per partial maximum: its first sample; the samples at y0 (u = ±0) between zlo and zhi
+    let mut at = [usize::MAX; W];
+    let (mut zlo, mut zhi) = (usize::MAX, 0usize);
+    let whole = n - n % W;
+    for k0 in (0..whole).step_by(W) {
+        for l in 0..W {
+            let k = k0 + l;
+            let v = s * y[k];
+            let u = -s * (y[k] - y0);
+            if v > top[l] {
+                top[l] = v;
+                at[l] = k;
+            }
+            low[l] = if u > low[l] { u } else { low[l] };
+            if u == 0.0 {
+                zlo = zlo.min(k);
+                zhi = k;
+            }
+        }
+    }
+    for k in whole..n {
+        let (v, u) = (s * y[k], -s * (y[k] - y0));
+        if v > top[0] {
+            top[0] = v;
+            at[0] = k;
+        }
+        low[0] = if u > low[0] { u } else { low[0] };
+        if u == 0.0 {
+            zlo = zlo.min(k);
+            zhi = k;
+        }
+    }
+    // the first sample of the largest value: the earliest among the partial
+    // maxima that hold it
+    let best = top.iter().fold(f64::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    let (mut peak, mut peak_t) = (f64::NEG_INFINITY, t0);
+    if let Some(k) = (0..W).filter(|&l| top[l] == best).map(|l| at[l]).min().filter(|&k| k < n) {
+        peak = s * y[k];
+        peak_t = t[k];
+    }
+    let low = low.iter().fold(f64::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+    let under = if low > 0.0 {
+        low
+    } else if low < 0.0 || zlo > zhi {
+        0.0
+    } else {
+        let mut under = 0.0f64;
+        for &yk in &y[zlo..=zhi] {
+            let u = -s * (yk - y0);
+            if u == 0.0 {
+                under = under.max(u);
+            }
+        }
+        under
+    };
+    (peak, peak_t, under)
 }
 
 /// Least-squares slope of `y(t)` times the span of `t` (0 for fewer than two
@@ -488,4 +571,182 @@ mod tests {
         assert_eq!((m.peak_voltage_v, m.peak_power_w, m.peak_current_a), (12.0, 120.0, 2.0));
         assert!((m.saturation_time_s - 0.1).abs() < 1e-15); // slew does not count as saturation
     }
+
+    // step_metrics as it was before its single pass (issue 14), verbatim:
+    // the reference the faster one must equal to the bit
+    fn step_metrics_before(t: &[f64], y: &[f64], spec: &StepSpec, scratch: &mut [f64]) -> Result<StepMetrics, ConfigError> {
+        let n = t.len();
+        if y.len() != n {
+            return Err(ConfigError::data("y", y.len() as f64, Requirement::Consistent("must have the length of t")));
+        }
+        if n < 2 {
+            return Err(ConfigError::data("t", n as f64, Requirement::Consistent("needs at least 2 samples")));
+        }
+        for k in 0..n {
+            if !t[k].is_finite() {
+                return Err(ConfigError::data("t", t[k], Requirement::Finite));
+            }
+            if !y[k].is_finite() {
+                return Err(ConfigError::data("y", y[k], Requirement::Finite));
+            }
+            if k > 0 && !(t[k] > t[k - 1]) {
+                return Err(ConfigError::data("t", t[k], Requirement::Consistent("must be strictly increasing")));
+            }
+        }
+        let dr = spec.r1 - spec.r0;
+        if !(dr.abs() > 0.0) || !dr.is_finite() {
+            return Err(ConfigError::new("step", dr, Requirement::Consistent("the reference must change (r1 != r0)")));
+        }
+        if !(spec.band > 0.0) {
+            return Err(ConfigError::new("band", spec.band, Requirement::Positive));
+        }
+
+        // final value: median of the window at the end
+        let t_end = t[n - 1];
+        let mut first = n - 1;
+        while first > 0 && t[first - 1] >= t_end - spec.final_window_s {
+            first -= 1;
+        }
+        let w = n - first;
+        if scratch.len() < w {
+            return Err(ConfigError::new("scratch", scratch.len() as f64, Requirement::Consistent("shorter than the final window")));
+        }
+        let buf = &mut scratch[..w];
+        buf.copy_from_slice(&y[first..]);
+        let y_inf = median(buf);
+        let drift = window_drift(&t[first..], &y[first..]);
+
+        let change = y_inf - spec.y0;
+        let s = if dr > 0.0 { 1.0 } else { -1.0 };
+        let start = t.iter().position(|&tk| tk >= spec.t0_s).unwrap_or(n - 1);
+
+        let crossing = |frac: f64| -> f64 {
+            let level = spec.y0 + frac * change;
+            let dir = if change >= 0.0 { 1.0 } else { -1.0 };
+            for k in start..n {
+                if dir * (y[k] - level) >= 0.0 {
+                    if k == start {
+                        return t[k];
+                    }
+                    let (ya, yb) = (y[k - 1], y[k]);
+                    let f = if yb != ya { (level - ya) / (yb - ya) } else { 1.0 };
+                    return t[k - 1] + f * (t[k] - t[k - 1]);
+                }
+            }
+            f64::NAN
+        };
+        let t10 = crossing(0.1);
+        let t90 = crossing(0.9);
+
+        // peak in the step direction, and undershoot below y0
+        let (mut peak, mut peak_t, mut under) = (f64::NEG_INFINITY, spec.t0_s, 0.0f64);
+        for k in start..n {
+            let v = s * y[k];
+            if v > peak {
+                peak = v;
+                peak_t = t[k];
+            }
+            under = under.max(-s * (y[k] - spec.y0));
+        }
+        let peak_value = s * peak;
+        let denom = change.abs();
+        let overshoot = if denom > 0.0 { 100.0 * (s * (peak_value - y_inf)).max(0.0) / denom } else { f64::NAN };
+        let undershoot = if denom > 0.0 { 100.0 * under / denom } else { f64::NAN };
+
+        // settling: last sample outside the band, then the exit crossing
+        let band = spec.band * dr.abs();
+        let mut last_out = None;
+        for k in start..n {
+            if (y[k] - y_inf).abs() > band {
+                last_out = Some(k);
+            }
+        }
+        let settling = match last_out {
+            _ if drift.abs() > band => f64::NAN,
+            None => 0.0,
+            Some(k) if k == n - 1 => f64::NAN,
+            Some(k) => {
+                let (ya, yb) = (y[k], y[k + 1]);
+                let edge = if ya > y_inf { y_inf + band } else { y_inf - band };
+                let f = if yb != ya { ((edge - ya) / (yb - ya)).clamp(0.0, 1.0) } else { 1.0 };
+                t[k] + f * (t[k + 1] - t[k]) - spec.t0_s
+            }
+        };
+
+        let sse = spec.r1 - y_inf;
+        Ok(StepMetrics {
+            rise_time_s: t90 - spec.t0_s,
+            rise_time_10_90_s: t90 - t10,
+            settling_time_s: settling,
+            overshoot_pct: overshoot,
+            undershoot_pct: undershoot,
+            peak_value,
+            peak_time_s: peak_t - spec.t0_s,
+            final_value: y_inf,
+            steady_state_error: sse,
+            steady_state_error_pct: 100.0 * sse / dr.abs(),
+            final_drift: drift,
+        })
+    }
+
+    #[test]
+    fn the_single_pass_gives_the_sequential_scans_numbers_to_the_bit() {
+        use crate::noise::Rng;
+        let mut rng = Rng::new(14);
+        let key = |r: &Result<StepMetrics, ConfigError>| match r {
+            Ok(m) => std::format!("{:?}", m.values().map(f64::to_bits)),
+            Err(e) => std::format!("{e}"),
+        };
+        let mut scratch = std::vec![0.0; 4000];
+        let mut checked = 0;
+        for case in 0..600 {
+            let n = 2 + (rng.next_u64() % 3000) as usize;
+            let dt = 1e-3 * (1.0 + (case % 3) as f64);
+            let t: std::vec::Vec<f64> = (0..n).map(|k| k as f64 * dt).collect();
+            let (r0, r1) = if case % 4 == 1 { (2.0, -3.0) } else { (0.0, 5.0) };
+            let tau = 0.02 + 0.3 * rng.uniform_open();
+            let wn = 5.0 + 60.0 * rng.uniform_open();
+            let noise = [0.0, 0.0, 0.01, 0.3][case % 4];
+            let q = [0.0, 0.05, 0.0, 0.01][(case / 4) % 4];
+            let t_on = [0.0, 0.2, 0.0, 1.0][(case / 16) % 4];
+            let mut y: std::vec::Vec<f64> = t
+                .iter()
+                .map(|&tk| {
+                    let x = if tk < t_on { 0.0 } else { tk - t_on };
+                    let step = 1.0 - libm::exp(-x / tau) * libm::cos(wn * x);
+                    let v = r0 + (r1 - r0) * step + noise * rng.normal();
+                    if q > 0.0 { libm::round(v / q) * q } else { v }
+                })
+                .collect();
+            // exact zeros of both signs, flat stretches and ties
+            if case % 5 == 0 {
+                for v in y.iter_mut().take(n / 3) {
+                    *v = if rng.next_u64() % 2 == 0 { 0.0 } else { -0.0 };
+                }
+            }
+            if case % 7 == 0 {
+                let v = y[n / 2];
+                for k in n / 2..n.min(n / 2 + 50) {
+                    y[k] = v;
+                }
+            }
+            if case % 29 == 0 {
+                y[rng.next_u64() as usize % n] = f64::NAN;
+            }
+            let mut tt = t.clone();
+            if case % 31 == 0 && n > 3 {
+                tt[n / 2] = tt[n / 2 - 1];
+            }
+            for y0 in [0.0, r0] {
+                for t0 in [0.0, t_on, 0.5 * n as f64 * dt] {
+                    let spec = StepSpec { t0_s: t0, y0, r0, r1, band: 0.02, final_window_s: 0.1 + 0.2 * (case % 2) as f64 };
+                    let (a, b) = (step_metrics(&tt, &y, &spec, &mut scratch), step_metrics_before(&tt, &y, &spec, &mut scratch));
+                    assert_eq!(key(&a), key(&b), "case {case}, t0 {t0}, y0 {y0}");
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 3600);
+    }
+
 }
