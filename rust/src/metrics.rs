@@ -232,46 +232,52 @@ fn check_record(t: &[f64], y: &[f64]) -> Result<(), ConfigError> {
 /// largest value of zero folds the zero samples in order, as the scan does
 /// (which zero it keeps is a matter of `max`'s operand order).
 fn extremes(t: &[f64], y: &[f64], s: f64, y0: f64, t0: f64) -> (f64, f64, f64) {
-    const W: usize = 4;
+    // two lanes: one SSE2 register per quantity, none spilled
+    const W: usize = 2;
     let n = y.len();
     let (mut top, mut low) = ([f64::NEG_INFINITY; W], [f64::NEG_INFINITY; W]);
-    // per partial maximum: its first sample; the samples at y0 (u = ±0) between zlo and zhi
-    let mut at = [usize::MAX; W];
-    let (mut zlo, mut zhi) = (usize::MAX, 0usize);
+    // per partial maximum: its first sample, and the first and last sample
+    // at y0 (u = ±0); sample numbers as floats, so that every lane is a
+    // vector select
+    let (mut at, mut zlo, mut zhi) = ([f64::INFINITY; W], [f64::INFINITY; W], [f64::NEG_INFINITY; W]);
+    let mut kf = [0.0, 1.0];
     let whole = n - n % W;
-    for k0 in (0..whole).step_by(W) {
+    for c in y[..whole].chunks_exact(W) {
         for l in 0..W {
-            let k = k0 + l;
-            let v = s * y[k];
-            let u = -s * (y[k] - y0);
-            if v > top[l] {
-                top[l] = v;
-                at[l] = k;
-            }
+            let v = s * c[l];
+            let u = -s * (c[l] - y0);
+            let up = v > top[l];
+            top[l] = if up { v } else { top[l] };
+            at[l] = if up { kf[l] } else { at[l] };
             low[l] = if u > low[l] { u } else { low[l] };
-            if u == 0.0 {
-                zlo = zlo.min(k);
-                zhi = k;
-            }
+            let zero = u == 0.0;
+            zlo[l] = if zero && kf[l] < zlo[l] { kf[l] } else { zlo[l] };
+            zhi[l] = if zero { kf[l] } else { zhi[l] };
+            kf[l] += W as f64;
         }
     }
     for k in whole..n {
         let (v, u) = (s * y[k], -s * (y[k] - y0));
         if v > top[0] {
             top[0] = v;
-            at[0] = k;
+            at[0] = k as f64;
         }
         low[0] = if u > low[0] { u } else { low[0] };
         if u == 0.0 {
-            zlo = zlo.min(k);
-            zhi = k;
+            zlo[0] = zlo[0].min(k as f64);
+            zhi[0] = k as f64;
         }
     }
+    let zlo = zlo.iter().fold(f64::INFINITY, |a, &b| if b < a { b } else { a });
+    let zhi = zhi.iter().fold(f64::NEG_INFINITY, |a, &b| if b > a { b } else { a });
     // the first sample of the largest value: the earliest among the partial
     // maxima that hold it
     let best = top.iter().fold(f64::NEG_INFINITY, |a, &b| if b > a { b } else { a });
     let (mut peak, mut peak_t) = (f64::NEG_INFINITY, t0);
-    if let Some(k) = (0..W).filter(|&l| top[l] == best).map(|l| at[l]).min().filter(|&k| k < n) {
+    let first = (0..W).filter(|&l| top[l] == best).map(|l| at[l]).fold(f64::INFINITY, |a, b| if b < a { b } else { a });
+    if first.is_finite() {
+        // a sample number below 2^53: exact as a float
+        let k = first as usize;
         peak = s * y[k];
         peak_t = t[k];
     }
@@ -282,7 +288,7 @@ fn extremes(t: &[f64], y: &[f64], s: f64, y0: f64, t0: f64) -> (f64, f64, f64) {
         0.0
     } else {
         let mut under = 0.0f64;
-        for &yk in &y[zlo..=zhi] {
+        for &yk in &y[zlo as usize..=zhi as usize] {
             let u = -s * (yk - y0);
             if u == 0.0 {
                 under = under.max(u);
