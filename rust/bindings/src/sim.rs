@@ -27,6 +27,30 @@ pub(crate) fn cascade_config(py: Python<'_>, d: &Bound<'_, PyAny>) -> PyResult<C
     config::extract::<CascadeDict>(py, "cascade", d)?.into_core(py)
 }
 
+/// `b` holds the very objects `a` holds under every key but `"force_pi"`
+/// (and the same keys).
+fn same_but_force_pi(a: &Bound<'_, PyDict>, b: &Bound<'_, PyDict>) -> PyResult<bool> {
+    if a.len() != b.len() {
+        return Ok(false);
+    }
+    for (k, v) in b.iter() {
+        if k.eq("force_pi")? {
+            continue;
+        }
+        match a.get_item(&k)? {
+            Some(w) if w.is(&v) => {}
+            _ => return Ok(false),
+        }
+    }
+    Ok(true)
+}
+
+/// The force PI of a configuration dict, as [`cascade_config`] reads it.
+fn force_pi_of(py: Python<'_>, d: &Bound<'_, PyDict>) -> PyResult<forcectl::pid::PidConfig> {
+    let pi = d.get_item("force_pi")?.ok_or_else(|| pyo3::exceptions::PyKeyError::new_err("force_pi"))?;
+    config::extract::<PidDict>(py, "cascade", &pi)?.into_core(py, "force_loop")
+}
+
 /// The force-control cascade of a rig, one servo tick per step.
 ///
 /// Built from the configuration dict that :func:`forcectl.sim.cascade_config`
@@ -324,12 +348,23 @@ impl PySweepJob {
         threads: Option<usize>,
     ) -> PyResult<Self> {
         let signal = crate::errors::parse_named::<Signal>(py, "SweepJob", "signal", signal)?;
-        let mut cfgs = Vec::with_capacity(configs.len());
+        let mut cfgs: Vec<CascadeConfig> = Vec::with_capacity(configs.len());
+        let mut prev: Option<Bound<'_, PyDict>> = None;
         for (i, c) in configs.iter().enumerate() {
-            if !c.is_instance_of::<PyDict>() {
+            let Ok(d) = c.cast::<PyDict>() else {
                 return Err(new_config_error(py, &format!("SweepJob: configs[{i}] is not a dict"), Some("configs"), Some(i as f64)));
-            }
-            cfgs.push(cascade_config(py, &c)?);
+            };
+            // a sweep over the force PI hands over the base configuration's
+            // own sub-dicts at every point: only the PI is read again
+            let pi_only = match (&prev, cfgs.last()) {
+                (Some(p), Some(last)) => same_but_force_pi(p, d)?.then(|| force_pi_of(py, d)).and_then(Result::ok).map(|pi| CascadeConfig { force_pi: pi, ..*last }),
+                _ => None,
+            };
+            cfgs.push(match pi_only {
+                Some(cfg) => cfg,
+                None => cascade_config(py, &c)?,
+            });
+            prev = Some(d.clone());
         }
         let reference: Vec<f64> = as_slice(&reference).into_owned();
         let spec = step_spec(t0_s, y0, r0, r1, band, final_window_s);
