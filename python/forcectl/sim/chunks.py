@@ -108,13 +108,14 @@ def point_configs(
         and all(k in FORCE_LAW_KEYS for p in points for k in p)
     )
     base = cascade_config(rig, fidelity) if fast and points else None
-    # (key, value) -> the rig's Kp (loop gain) or zero after validation, or None when refused
-    checked: dict[tuple[str, str], float | None] = {}
+    # (key, type, value) -> the rig's Kp (loop gain) or zero after validation,
+    # or None when refused (NaN, never equal to itself, is validated each time)
+    checked: dict[tuple[str, type, float], float | None] = {}
 
     def value_of(key: str, v: Any) -> float | None:
         if type(v) not in (int, float):  # bool, str, None, ...: the full path judges them
             return None
-        memo = (key, repr(v))
+        memo = (key, type(v), v)
         if memo not in checked:
             try:
                 one = rig.with_overrides({key: v})
@@ -124,17 +125,20 @@ def point_configs(
                 checked[memo] = one.force_loop_kp_mm_per_n if key == FORCE_LAW_KEYS[0] else one.force_loop.zero
         return checked[memo]
 
+    g, z = FORCE_LAW_KEYS
+    kp0, zero0 = rig.force_loop_kp_mm_per_n, fl.zero
+    pi0 = base["force_pi"] if base is not None else None
     for i, point in enumerate(points):
         cfg: CascadeConfig | None = None
-        if base is not None:
+        if base is not None and pi0 is not None:
             # a key left out keeps the rig's value (None in a point removes it: the full path)
-            g, z = FORCE_LAW_KEYS
-            kp = value_of(g, point[g]) if g in point else rig.force_loop_kp_mm_per_n
-            zero = value_of(z, point[z]) if z in point else fl.zero
+            kp = value_of(g, point[g]) if g in point else kp0
+            zero = value_of(z, point[z]) if z in point else zero0
             if kp is not None and zero is not None:
                 ki = kp * zero  # Rig.force_loop_ki_mm_per_n_s of the point's rig
                 if math.isfinite(ki):
-                    cfg = {**base, "force_pi": {**base["force_pi"], "kp": kp, "ki": ki}}
+                    cfg = base.copy()
+                    cfg["force_pi"] = {**pi0, "kp": kp, "ki": ki}
         try:
             configs.append(cfg if cfg is not None else full(point))
             index.append(i)

@@ -581,10 +581,9 @@ def sweep(
         empty = [k for k, v in zip(keys, values) if v.size == 0]
         raise ConfigError(f"sweep: no values for {', '.join(empty)}", field=empty[0])
     shape = tuple(v.size for v in values)
-    points = [
-        {k: _plain(values[i][j]) for i, (k, j) in enumerate(zip(keys, idx))}
-        for idx in itertools.product(*(range(s) for s in shape))
-    ]
+    # each axis's values as plain Python once, then one dict per grid point
+    axes = [[_plain(v) for v in vals] for vals in values]
+    points = [dict(zip(keys, combo)) for combo in itertools.product(*axes)]
     flat = sweep_points(
         rig, points, duration_s, fidelity, signal=signal, threads=threads, progress=progress, executor=executor,
         chunk_size=chunk_size,
