@@ -23,26 +23,11 @@ from forcectl.errors import ConfigError
 from forcectl.sim import simulate, sweep
 from forcectl.sim.build import cascade_config
 from forcectl.sim.chunks import point_configs
+from forcectl.sim.metrics import ACTUATOR_METRIC_KEYS, STEP_METRIC_KEYS
 
 RIG = Path(__file__).resolve().parents[1] / "examples" / "paper-rig.toml"
 IDENTIFIED = {"position_loop.model": "identified", "position_loop.k_per_s": 19.5, "position_loop.a_rad_s": 23.4}
-METRICS = (
-    "rise_time_s",
-    "rise_time_10_90_s",
-    "settling_time_s",
-    "overshoot_pct",
-    "undershoot_pct",
-    "peak_value",
-    "peak_time_s",
-    "final_value",
-    "steady_state_error",
-    "steady_state_error_pct",
-    "final_drift",
-    "peak_voltage_v",
-    "peak_power_w",
-    "peak_current_a",
-    "saturation_time_s",
-)
+METRICS = STEP_METRIC_KEYS + ACTUATOR_METRIC_KEYS
 
 
 @pytest.fixture(scope="module")
