@@ -17,7 +17,7 @@ from .. import _native
 from .._progress import Progress
 from ..config import MAX_SIMULATED_SAMPLES, MEMORY_CAP_BYTES, SIM_BYTES_PER_SERVO_SAMPLE, Rig
 from ..errors import ConfigError
-from .build import CascadeConfig, Fidelity, cascade_config
+from .build import Fidelity, cascade_config
 from .metrics import (
     ACTUATOR_METRIC_KEYS,
     JudgedOn,
@@ -581,10 +581,9 @@ def sweep(
         empty = [k for k, v in zip(keys, values) if v.size == 0]
         raise ConfigError(f"sweep: no values for {', '.join(empty)}", field=empty[0])
     shape = tuple(v.size for v in values)
-    points = [
-        {k: _plain(values[i][j]) for i, (k, j) in enumerate(zip(keys, idx))}
-        for idx in itertools.product(*(range(s) for s in shape))
-    ]
+    # each axis's values as plain Python once, then one dict per grid point
+    axes = [[_plain(v) for v in vals] for vals in values]
+    points = [dict(zip(keys, combo)) for combo in itertools.product(*axes)]
     flat = sweep_points(
         rig, points, duration_s, fidelity, signal=signal, threads=threads, progress=progress, executor=executor,
         chunk_size=chunk_size,
@@ -680,19 +679,10 @@ def sweep_points(
     # SimResult.duration_s does, so that a point equals its single run
     window = _final_window(float(t[-1] - t[0] + (t[1] - t[0])))
 
-    errors: list[str | None] = [None] * len(plain)
-    configs: list[CascadeConfig] = []
-    index: list[int] = []
-    no_amplifier: list[int] = []
-    for i, point in enumerate(plain):
-        try:
-            cfg = cascade_config(rig.with_overrides(point), fid)
-            configs.append(cfg)
-            index.append(i)
-            if cfg["inner"]["kind"] != "position":
-                no_amplifier.append(i)
-        except (ConfigError, ValueError) as e:
-            errors[i] = str(e)
+    from .chunks import point_configs
+
+    configs, index, errors = point_configs(rig, plain, fid)
+    no_amplifier = [i for i, cfg in zip(index, configs) if cfg["inner"]["kind"] != "position"]
     start = time.perf_counter()
     out: dict[str, Any] = {}
     if configs and executor is not None:
