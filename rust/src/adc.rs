@@ -149,7 +149,7 @@ impl AdcScale {
     /// A NaN signal (a model that diverged) converts to code 0, a NaN
     /// force and the clipped flag, so that nothing downstream mistakes it
     /// for a reading.
-    #[inline]
+    #[inline(always)]
     pub fn convert(&self, signal: f64) -> AdcSample {
         if self.bits == 0 {
             return AdcSample { code: 0, force_n: signal / self.gain, clipped: false };
@@ -225,7 +225,7 @@ impl AdcChannel {
     /// `extra_noise_rms` more (a fault), drawn from `rng` in that order and
     /// only when non-zero; a `stuck` code (a fault) replaces the conversion of
     /// a real converter.
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, signal: f64, rng: &mut Rng, extra_noise_rms: f64, stuck: Option<i64>) -> AdcSample {
         let g = self.scale.gain();
         let mut signal = signal;

@@ -46,6 +46,9 @@ pub const MAX_DELAY: usize = 4;
 /// Longest delay of the force PI's output, force-loop periods.
 pub const MAX_FORCE_DELAY: usize = 4;
 
+// The delay lines index their rings modulo these: powers of two, so that is a mask.
+const _: () = assert!(MAX_DELAY.is_power_of_two() && MAX_FORCE_DELAY.is_power_of_two());
+
 /// Bits of [`TickRecord::fault_flags`].
 pub mod faults {
     /// The position PID had a non-finite input (the limiter output 0 V).
@@ -242,6 +245,8 @@ pub struct CascadeState {
     gap: GapSensorState,
     gap_rng: Rng,
     k: u64,
+    // k modulo the decimation, counted so that a tick needs no division
+    phase: u32,
     z_cmd: f64,
     z_ref: f64,
     w_prev: f64,
@@ -494,6 +499,7 @@ impl Cascade {
             limiter: LimiterState::default(),
             rng: Rng::new(self.cfg.seed),
             k: 0,
+            phase: 0,
             z_cmd: z0,
             z_ref: z0,
             w_prev: w0,
@@ -587,7 +593,7 @@ impl Cascade {
             Drive::Force(r) => r,
             _ => f64::NAN,
         };
-        let force_update = mode == 0 && s.k % self.cfg.decimation as u64 == 0;
+        let force_update = mode == 0 && s.phase == 0;
         if force_update {
             let out = self.force_pi.step(&mut s.force_pi, r, measured);
             if !out.valid {
@@ -595,13 +601,15 @@ impl Cascade {
             }
             let d = self.cfg.force_delay as usize;
             // an invalid step holds the command: the last output goes round again
-            let fresh = if out.valid { out.output } else if d == 0 { s.z_cmd } else { s.force_queue[(s.force_head + d - 1) % d] };
+            let fresh = if out.valid { out.output } else if d == 0 { s.z_cmd } else { s.force_queue[(s.force_head + d - 1) % d % MAX_FORCE_DELAY] };
             if d == 0 {
                 s.z_cmd = fresh;
             } else {
-                s.z_cmd = s.force_queue[s.force_head];
-                s.force_queue[s.force_head] = fresh;
-                s.force_head = (s.force_head + 1) % d;
+                // force_head < d ≤ MAX_FORCE_DELAY: the mask only spares the bounds check
+                let head = s.force_head % MAX_FORCE_DELAY;
+                s.z_cmd = s.force_queue[head];
+                s.force_queue[head] = fresh;
+                s.force_head = if head + 1 == d { 0 } else { head + 1 };
             }
         }
         let (mut rv, mut ra) = (0.0, 0.0);
@@ -682,10 +690,12 @@ impl Cascade {
         let w = if self.cfg.computation_delay == 0 {
             u_now
         } else {
-            let d = self.cfg.computation_delay as usize;
-            let out = s.delay[s.delay_head];
-            s.delay[s.delay_head] = u_now;
-            s.delay_head = (s.delay_head + 1) % d;
+            // delay_head < computation_delay ≤ MAX_DELAY: the mask only
+            // spares the bounds check
+            let head = s.delay_head % MAX_DELAY;
+            let out = s.delay[head];
+            s.delay[head] = u_now;
+            s.delay_head = if head + 1 == self.cfg.computation_delay as usize { 0 } else { head + 1 };
             out
         };
         // Behind a computation delay the command reaches the motor at a later
@@ -717,6 +727,7 @@ impl Cascade {
         self.plant.advance(&mut s.plant, w, contact_now);
         s.w_prev = w;
         s.k += 1;
+        s.phase = if s.phase + 1 == self.cfg.decimation { 0 } else { s.phase + 1 };
 
         TickRecord {
             t_s: t,

@@ -29,7 +29,7 @@ impl Rng {
     }
 
     /// Next 64 random bits.
-    #[inline]
+    #[inline(always)]
     pub fn next_u64(&mut self) -> u64 {
         let s = &mut self.s;
         let result = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
@@ -44,21 +44,24 @@ impl Rng {
     }
 
     /// Uniform in the open interval (0, 1).
-    #[inline]
+    #[inline(always)]
     pub fn uniform_open(&mut self) -> f64 {
         // 53 random bits, shifted half a step off zero
         ((self.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
     }
 
     /// A standard normal deviate.
-    #[inline]
+    #[inline(always)]
     pub fn normal(&mut self) -> f64 {
         inverse_normal_cdf(self.uniform_open())
     }
 }
 
 /// Acklam's approximation of the inverse standard normal CDF for `p` in (0, 1).
-#[inline]
+///
+/// The central rational (95 % of the draws) is inlined into the caller; the
+/// tails, with their logarithm, are a call.
+#[inline(always)]
 pub fn inverse_normal_cdf(p: f64) -> f64 {
     const A: [f64; 6] = [
         -3.969_683_028_665_376e1,
@@ -75,6 +78,23 @@ pub fn inverse_normal_cdf(p: f64) -> f64 {
         6.680_131_188_771_972e1,
         -1.328_068_155_288_572e1,
     ];
+    if p >= P_LOW && p <= 1.0 - P_LOW {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    } else {
+        inverse_normal_cdf_tail(p)
+    }
+}
+
+const P_LOW: f64 = 0.024_25;
+
+/// The tails of [`inverse_normal_cdf`]: `p < P_LOW`, `p > 1 − P_LOW`, and NaN
+/// (which the upper tail's formula carries through).
+#[cold]
+#[inline(never)]
+fn inverse_normal_cdf_tail(p: f64) -> f64 {
     const C: [f64; 6] = [
         -7.784_894_002_430_293e-3,
         -3.223_964_580_411_365e-1,
@@ -84,16 +104,10 @@ pub fn inverse_normal_cdf(p: f64) -> f64 {
         2.938_163_982_698_783,
     ];
     const D: [f64; 4] = [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
-    const P_LOW: f64 = 0.024_25;
     if p < P_LOW {
         let q = libm::sqrt(-2.0 * libm::log(p));
         (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
             / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
-    } else if p <= 1.0 - P_LOW {
-        let q = p - 0.5;
-        let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
-            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     } else {
         let q = libm::sqrt(-2.0 * libm::log(1.0 - p));
         -(((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])

@@ -347,9 +347,9 @@ impl Plant {
     fn outputs_at(&self, x: &[f64; MAX], w: f64) -> Outputs {
         let mut z = 0.0;
         let mut v = self.dv * w;
-        for j in 0..self.n_mech {
-            z += self.cz[j] * x[j];
-            v += self.cv[j] * x[j];
+        for ((cz, cv), xj) in self.cz.iter().zip(&self.cv).zip(x).take(self.n_mech) {
+            z += cz * xj;
+            v += cv * xj;
         }
         let c = &self.cfg.contact;
         let f_lin = c.stiffness_n_per_mm * (z - c.surface_mm) + c.damping_n_s_per_mm * v;
@@ -357,7 +357,8 @@ impl Plant {
         let f = if contact { f_lin } else { 0.0 };
         let sensor_in = self.cfg.sensor_gain * f + self.cfg.sensor_offset;
         let sensor = match self.aaf_out {
-            Some(i) => x[i],
+            // i < n ≤ MAX: the mask only spares the bounds check
+            Some(i) => x[i % MAX],
             None => sensor_in,
         };
         Outputs { z, v, f, contact, sensor, sensor_in }
@@ -376,22 +377,53 @@ impl Plant {
     #[inline]
     pub fn advance(&self, s: &mut PlantState, w: f64, contact: bool) {
         let m = contact as usize;
-        let phi = &self.phi[m];
-        let gam = &self.gam[m];
-        let n = self.n;
-        // Copy the state at the start of the period (written a tick ago) and
-        // store the new one element by element: building it in a local and
-        // copying that back wide stalls the copy on the narrow stores just
-        // made (no store-to-load forwarding), a fifth of a linear tick.
-        let x = s.x;
-        for i in 0..n {
-            let row = &phi.a[i];
-            let mut acc = gam[i][0] * w + gam[i][1];
-            for j in 0..n {
-                acc += row[j] * x[j];
-            }
-            s.x[i] = acc;
+        let (phi, gam) = (&self.phi[m], &self.gam[m]);
+        // One matrix update per plant order, unrolled with its bounds known
+        // (no bounds checks, no loop counters): a run-time `n` cost a sixth
+        // of the physical tick in loop overhead. The order is fixed for a
+        // plant, so the jump is always predicted.
+        macro_rules! fixed {
+            ($($n:literal)*) => {
+                match self.n {
+                    $($n => advance_fixed::<$n>(phi, gam, &mut s.x, w),)*
+                    _ => advance_any(self.n, phi, gam, &mut s.x, w),
+                }
+            };
         }
+        fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
+    }
+}
+
+/// `x ← Φ·x + Γ_w·w + Γ_1` over the leading `N` states, each row summed in
+/// the order `Γ_w·w + Γ_1 + Φ[i][0]·x[0] + … + Φ[i][N−1]·x[N−1]`.
+///
+/// The state at the start of the period is copied and the new one stored
+/// element by element: building it in a local and copying that back wide
+/// stalls the copy on the narrow stores just made (no store-to-load
+/// forwarding).
+#[inline(always)]
+fn advance_fixed<const N: usize>(phi: &Mat, gam: &[[f64; 2]; MAX], x: &mut [f64; MAX], w: f64) {
+    const { assert!(N <= MAX) };
+    let x0: [f64; N] = core::array::from_fn(|j| x[j]);
+    for i in 0..N {
+        let row = &phi.a[i];
+        let mut acc = gam[i][0] * w + gam[i][1];
+        for j in 0..N {
+            acc += row[j] * x0[j];
+        }
+        x[i] = acc;
+    }
+}
+
+/// [`advance_fixed`] for an order known only at run time (same sums).
+fn advance_any(n: usize, phi: &Mat, gam: &[[f64; 2]; MAX], x: &mut [f64; MAX], w: f64) {
+    let x0 = *x;
+    for ((xi, row), g) in x.iter_mut().zip(&phi.a).zip(gam).take(n) {
+        let mut acc = g[0] * w + g[1];
+        for (r, xj) in row.iter().zip(&x0).take(n) {
+            acc += r * xj;
+        }
+        *xi = acc;
     }
 }
 
