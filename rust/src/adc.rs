@@ -240,6 +240,44 @@ impl AdcChannel {
             _ => self.scale.convert(signal),
         }
     }
+
+    /// The standard normal deviate of the channel's first sample, drawn from
+    /// `rng` ahead of it (0, drawing nothing, for a channel without noise):
+    /// the `ahead` that [`AdcChannel::sample_ahead`] starts from.
+    #[inline]
+    pub fn first_deviate(&self, rng: &mut Rng) -> f64 {
+        if self.noise_rms > 0.0 {
+            rng.normal()
+        } else {
+            0.0
+        }
+    }
+
+    /// [`AdcChannel::sample`] with the channel's own deviate drawn one sample
+    /// ahead: `ahead` holds this sample's (from [`AdcChannel::first_deviate`]
+    /// or the last call) and is replaced by the next one, drawn after the
+    /// extra noise. `rng` gives the same draws in the same order as with
+    /// [`AdcChannel::sample`], so the samples are the same to the bit; but
+    /// the long chain of a deviate (its inverse CDF) is computed a sample
+    /// before it is needed, off the path of the conversion.
+    #[inline(always)]
+    pub fn sample_ahead(&self, signal: f64, ahead: &mut f64, rng: &mut Rng, extra_noise_rms: f64, stuck: Option<i64>) -> AdcSample {
+        let g = self.scale.gain();
+        let mut signal = signal;
+        if self.noise_rms > 0.0 {
+            signal += g * self.noise_rms * *ahead;
+        }
+        if extra_noise_rms > 0.0 {
+            signal += g * extra_noise_rms * rng.normal();
+        }
+        if self.noise_rms > 0.0 {
+            *ahead = rng.normal();
+        }
+        match stuck {
+            Some(c) if self.scale.bits() > 0 => AdcSample { code: c, force_n: self.scale.force_n(c), clipped: false },
+            _ => self.scale.convert(signal),
+        }
+    }
 }
 
 #[cfg(test)]

@@ -242,6 +242,10 @@ pub struct CascadeState {
     position_pid: PidState,
     limiter: LimiterState,
     rng: Rng,
+    // the next force and gap samples' noise deviates, drawn a tick ahead
+    // (AdcChannel::sample_ahead)
+    noise_ahead: f64,
+    gap_noise_ahead: f64,
     gap: GapSensorState,
     gap_rng: Rng,
     k: u64,
@@ -490,14 +494,20 @@ impl Cascade {
             pid.reset(&mut position_pid, 0.0);
         }
         let gap = self.gap.as_ref().map_or_else(GapSensorState::default, |(g, _)| g.initial_state(&plant));
+        let mut rng = Rng::new(self.cfg.seed);
+        let noise_ahead = self.adc.first_deviate(&mut rng);
+        let mut gap_rng = Rng::new(self.cfg.seed ^ GAP_SEED_SALT);
+        let gap_noise_ahead = self.gap.as_ref().map_or(0.0, |(_, adc)| adc.first_deviate(&mut gap_rng));
         CascadeState {
             plant,
             gap,
-            gap_rng: Rng::new(self.cfg.seed ^ GAP_SEED_SALT),
+            gap_rng,
+            noise_ahead,
+            gap_noise_ahead,
             force_pi,
             position_pid,
             limiter: LimiterState::default(),
-            rng: Rng::new(self.cfg.seed),
+            rng,
             k: 0,
             phase: 0,
             z_cmd: z0,
@@ -556,7 +566,8 @@ impl Cascade {
         // the reading comes back in newtons with the nominal gain only: an
         // offset of the sensor shows as a force error, as on the rig
         let filtered = o.sensor / self.adc.scale().gain();
-        let sample = self.adc.sample(o.sensor, &mut s.rng, s.faults.extra_noise_rms_n, s.faults.adc_stuck_code);
+        let sample =
+            self.adc.sample_ahead(o.sensor, &mut s.noise_ahead, &mut s.rng, s.faults.extra_noise_rms_n, s.faults.adc_stuck_code);
         if sample.clipped {
             faults |= faults::ADC_CLIPPED;
         }
@@ -564,7 +575,7 @@ impl Cascade {
         // the gap sensor: the same chain on its own channel; it only measures
         let (gap_true, gap_measured, gap_code) = match &self.gap {
             Some((sensor, adc)) => {
-                let g = adc.sample(sensor.signal(&s.plant, &s.gap), &mut s.gap_rng, 0.0, None);
+                let g = adc.sample_ahead(sensor.signal(&s.plant, &s.gap), &mut s.gap_noise_ahead, &mut s.gap_rng, 0.0, None);
                 (sensor.gap_mm(&s.plant), g.force_n, g.code)
             }
             None => (0.0, 0.0, 0),
@@ -635,7 +646,7 @@ impl Cascade {
         }
 
         // 3. position loop and amplifier
-        let (counts, z_meas, u_cmd, u_now, mut lim_flags) = match &self.inner {
+        let (counts, z_meas, u_cmd, w, lim_flags) = match &self.inner {
             Inner::Position { pid, limiter, counts_per_mm, alpha, .. } => {
                 let (counts, z_meas) = encoder(o.z_mm + s.faults.encoder_offset_mm, *counts_per_mm);
                 let z_ref_before = s.z_ref;
@@ -660,14 +671,17 @@ impl Cascade {
                     }
                     u.output
                 };
-                let lo = limiter.step(&mut s.limiter, u_cmd, o.v_mm_s);
+                // the rails and the band at this speed, for the command now and
+                // for the amplifier's cut of the delayed one below
+                let win = limiter.window(o.v_mm_s);
+                let lo = limiter.step_in(&win, &mut s.limiter, u_cmd, o.v_mm_s);
                 if lo.flags & lf::FAULT != 0 {
                     faults |= faults::LIMITER;
                 }
                 if mode != 2 {
                     pid.track(&mut s.position_pid, lo.value);
                 }
-                let lim_flags = lo.flags | clamp_flags;
+                let mut lim_flags = lo.flags | clamp_flags;
                 if lim_flags != 0 && mode == 0 && !plc_timing {
                     // the smoothed reference the PID could follow, mapped back
                     // through the command filter to the force PI's output
@@ -675,44 +689,35 @@ impl Cascade {
                     let cmd_star = z_ref_before + (ref_star - z_ref_before) / alpha;
                     self.force_pi.track(&mut s.force_pi, cmd_star);
                 }
-                (counts, z_meas, u_cmd, lo.value, lim_flags)
+                // 4. delay line, then hold over the period. Behind a
+                // computation delay the command reaches the motor at a later
+                // speed than the limiter saw: the amplifier's own current and
+                // power limit act on what it applies, against the back-EMF
+                // now. (Without a delay this is the cut already made; the
+                // slew window is centred on the command, so only the rails
+                // and the band can act.)
+                let w = self.delayed(s, lo.value);
+                let w = if self.cfg.computation_delay > 0 {
+                    let mut amp = LimiterState::default();
+                    amp.reset(w);
+                    let cut = limiter.step_in(&win, &mut amp, w, o.v_mm_s);
+                    lim_flags |= cut.flags;
+                    cut.value
+                } else {
+                    w
+                };
+                (counts, z_meas, u_cmd, w, lim_flags)
             }
             Inner::Direct { counts_per_mm } => {
                 if mode == 2 {
                     faults |= faults::DRIVE;
                 }
                 let (counts, z_meas) = encoder(o.z_mm + s.faults.encoder_offset_mm, *counts_per_mm);
-                (counts, z_meas, f64::NAN, s.z_cmd, 0)
+                let z_cmd = s.z_cmd;
+                (counts, z_meas, f64::NAN, self.delayed(s, z_cmd), 0)
             }
         };
 
-        // 4. delay line, then hold over the period
-        let w = if self.cfg.computation_delay == 0 {
-            u_now
-        } else {
-            // delay_head < computation_delay ≤ MAX_DELAY: the mask only
-            // spares the bounds check
-            let head = s.delay_head % MAX_DELAY;
-            let out = s.delay[head];
-            s.delay[head] = u_now;
-            s.delay_head = if head + 1 == self.cfg.computation_delay as usize { 0 } else { head + 1 };
-            out
-        };
-        // Behind a computation delay the command reaches the motor at a later
-        // speed than the limiter saw: the amplifier's own current and power
-        // limit act on what it applies, against the back-EMF now. (Without a
-        // delay this is the cut already made; the slew window is centred on
-        // the command, so only the rails and the band can act.)
-        let w = match &self.inner {
-            Inner::Position { limiter, .. } if self.cfg.computation_delay > 0 => {
-                let mut amp = LimiterState::default();
-                amp.reset(w);
-                let lo = limiter.step(&mut amp, w, o.v_mm_s);
-                lim_flags |= lo.flags;
-                lo.value
-            }
-            _ => w,
-        };
         let (voltage_applied, current, power) = match &self.inner {
             Inner::Position { resistance_ohm, back_emf, .. } => {
                 let i = (w - back_emf * o.v_mm_s) / resistance_ohm;
@@ -753,6 +758,22 @@ impl Cascade {
             contact: o.contact,
             force_update,
         }
+    }
+
+    /// `u` into the computation delay line; what leaves it (`u` itself
+    /// without a delay).
+    #[inline(always)]
+    fn delayed(&self, s: &mut CascadeState, u: f64) -> f64 {
+        let d = self.cfg.computation_delay as usize;
+        if d == 0 {
+            return u;
+        }
+        // delay_head < d ≤ MAX_DELAY: the mask only spares the bounds check
+        let head = s.delay_head % MAX_DELAY;
+        let out = s.delay[head];
+        s.delay[head] = u;
+        s.delay_head = if head + 1 == d { 0 } else { head + 1 };
+        out
     }
 
     /// Run one tick per drive sample, calling `sink` with each record.

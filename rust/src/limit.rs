@@ -190,44 +190,63 @@ impl Limiter {
     /// `back_emf_v_per_unit`; pass 0 when unknown).
     #[inline]
     pub fn step(&self, s: &mut LimiterState, v: f64, velocity: f64) -> LimitOutput {
+        self.step_in(&self.window(velocity), s, v, velocity)
+    }
+
+    /// The rails and the current/power band at `velocity`, before the slew
+    /// limit: what [`Limiter::step`] computes first. Two commands cut at the
+    /// same speed (the cascade's command and, behind a computation delay, the
+    /// amplifier's cut of the delayed one) share it.
+    #[inline(always)]
+    pub fn window(&self, velocity: f64) -> LimitWindow {
+        let c = &self.cfg;
+        let e = c.back_emf_v_per_unit * velocity;
+        let mut w = LimitWindow {
+            e,
+            hi: c.v_max,
+            hi_flag: flags::VOLTAGE_HIGH,
+            lo: c.v_min,
+            lo_flag: flags::VOLTAGE_LOW,
+            extra: 0,
+        };
+        if self.band_flag != 0 {
+            let bh = e + self.band;
+            let bl = e - self.band;
+            if bl > w.hi {
+                // back-EMF above the upper rail: the least current is at the rail
+                w.lo = w.hi;
+                w.lo_flag = w.hi_flag | self.band_flag;
+                w.hi_flag = w.lo_flag;
+                w.extra = flags::UNREACHABLE;
+            } else if bh < w.lo {
+                w.hi = w.lo;
+                w.hi_flag = w.lo_flag | self.band_flag;
+                w.lo_flag = w.hi_flag;
+                w.extra = flags::UNREACHABLE;
+            } else {
+                if bh < w.hi {
+                    w.hi = bh;
+                    w.hi_flag = self.band_flag;
+                }
+                if bl > w.lo {
+                    w.lo = bl;
+                    w.lo_flag = self.band_flag;
+                }
+            }
+        }
+        w
+    }
+
+    /// [`Limiter::step`] with its window `win` computed already by
+    /// [`Limiter::window`] at this `velocity`.
+    #[inline(always)]
+    pub fn step_in(&self, win: &LimitWindow, s: &mut LimiterState, v: f64, velocity: f64) -> LimitOutput {
         if !(v.is_finite() && velocity.is_finite()) {
             s.prev = 0.0;
             s.faults += 1;
             return LimitOutput { value: 0.0, flags: flags::FAULT, current_a: f64::NAN, power_w: f64::NAN };
         }
-        let c = &self.cfg;
-        let e = c.back_emf_v_per_unit * velocity;
-        let mut hi = c.v_max;
-        let mut hi_flag = flags::VOLTAGE_HIGH;
-        let mut lo = c.v_min;
-        let mut lo_flag = flags::VOLTAGE_LOW;
-        let mut extra = 0u8;
-
-        if self.band_flag != 0 {
-            let bh = e + self.band;
-            let bl = e - self.band;
-            if bl > hi {
-                // back-EMF above the upper rail: the least current is at the rail
-                lo = hi;
-                lo_flag = hi_flag | self.band_flag;
-                hi_flag = lo_flag;
-                extra = flags::UNREACHABLE;
-            } else if bh < lo {
-                hi = lo;
-                hi_flag = lo_flag | self.band_flag;
-                lo_flag = hi_flag;
-                extra = flags::UNREACHABLE;
-            } else {
-                if bh < hi {
-                    hi = bh;
-                    hi_flag = self.band_flag;
-                }
-                if bl > lo {
-                    lo = bl;
-                    lo_flag = self.band_flag;
-                }
-            }
-        }
+        let LimitWindow { e, mut hi, mut hi_flag, mut lo, mut lo_flag, mut extra } = *win;
 
         if self.slew_step.is_finite() {
             let shi = s.prev + self.slew_step;
@@ -268,8 +287,20 @@ impl Limiter {
         }
         s.prev = value;
         let i = (value - e) * self.inv_r;
-        LimitOutput { value, flags: fl, current_a: i, power_w: i * i * c.resistance_ohm }
+        LimitOutput { value, flags: fl, current_a: i, power_w: i * i * self.cfg.resistance_ohm }
     }
+}
+
+/// The rails and the current/power band at one speed ([`Limiter::window`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LimitWindow {
+    /// Back-EMF, V.
+    e: f64,
+    hi: f64,
+    hi_flag: u8,
+    lo: f64,
+    lo_flag: u8,
+    extra: u8,
 }
 
 
