@@ -553,7 +553,11 @@ impl Cascade {
     /// bumpless: closing the force loop again starts the force PI from the
     /// present position command; closing the position loop after an
     /// open-loop voltage starts it from the present position and voltage.
-    #[inline]
+    ///
+    /// Inlined into its callers (the run loops, the bindings' batches and
+    /// sweeps): the record is then built where it is kept, and only the
+    /// fields the caller reads are stored.
+    #[inline(always)]
     pub fn tick_drive(&self, s: &mut CascadeState, drive: Drive) -> TickRecord {
         let dt = self.cfg.plant.dt_s;
         let t = s.k as f64 * dt;
@@ -725,7 +729,8 @@ impl Cascade {
             }
             Inner::Direct { .. } => (f64::NAN, f64::NAN, f64::NAN),
         };
-        let contact_now = self.plant.outputs(&s.plant, w).contact;
+        // the contact mode over the coming period, at the input held over it
+        let contact_now = self.plant.contact(&s.plant, w, &o, s.w_prev);
         if let Some((sensor, _)) = &self.gap {
             sensor.advance(&mut s.gap, &s.plant, w, contact_now);
         }

@@ -372,6 +372,21 @@ impl Plant {
         PlantOutputs { z_mm: o.z, v_mm_s: o.v, force_n: o.f, sensor: o.sensor, contact: o.contact }
     }
 
+    /// `self.outputs(s, w).contact`, given `o = self.outputs(s, w_o)` at the
+    /// same state for another input `w_o`: without recomputing the outputs
+    /// when the input cannot change the contact. With no feed-through to the
+    /// velocity (`dv = 0`, the motor) and both inputs finite, the two
+    /// velocities differ at most in the sign of a zero (`0·w`), and so the
+    /// contact forces, which a zero's sign cannot put above 0.
+    #[inline]
+    pub fn contact(&self, s: &PlantState, w: f64, o: &PlantOutputs, w_o: f64) -> bool {
+        if self.dv == 0.0 && w.is_finite() && w_o.is_finite() {
+            o.contact
+        } else {
+            self.outputs(s, w).contact
+        }
+    }
+
     /// Advance one period with `w` held; the contact mode is the one at the
     /// start of the period.
     #[inline]
