@@ -569,7 +569,9 @@ impl Cascade {
         // given in newtons of force, so it enters scaled by the gain) and
         // the reading comes back in newtons with the nominal gain only: an
         // offset of the sensor shows as a force error, as on the rig
-        let filtered = o.sensor / self.adc.scale().gain();
+        let gain = self.adc.scale().gain();
+        // x/1 is x to the bit: no division at the paper's unit gain
+        let filtered = if gain == 1.0 { o.sensor } else { o.sensor / gain };
         let sample =
             self.adc.sample_ahead(o.sensor, &mut s.noise_ahead, &mut s.rng, s.faults.extra_noise_rms_n, s.faults.adc_stuck_code);
         if sample.clipped {
@@ -664,7 +666,8 @@ impl Cascade {
                     s.z_ref += alpha * (s.z_cmd - s.z_ref);
                     // on the controller the PID uses what the RTI wrote after the last servo update
                     let z_used = if plc_timing { z_ref_before } else { s.z_ref };
-                    let u = pid.step_ff(&mut s.position_pid, z_used, z_meas, rv, ra);
+                    // committed by the track below, with the voltage applied
+                    let u = pid.step_ff_then_track(&mut s.position_pid, z_used, z_meas, rv, ra);
                     if !u.valid {
                         faults |= faults::POSITION_PID;
                     }

@@ -78,7 +78,7 @@ pub fn inverse_normal_cdf(p: f64) -> f64 {
         6.680_131_188_771_972e1,
         -1.328_068_155_288_572e1,
     ];
-    if p >= P_LOW && p <= 1.0 - P_LOW {
+    if (P_LOW..=1.0 - P_LOW).contains(&p) {
         let q = p - 0.5;
         let r = q * q;
         (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q

@@ -460,6 +460,21 @@ impl Pid {
     /// Cost is constant; no allocation, no panic.
     #[inline(always)]
     pub fn step_ff(&self, s: &mut PidState, r: f64, y: f64, rv: f64, ra: f64) -> PidOutput {
+        let o = self.step_ff_then_track(s, r, y, rv, ra);
+        if o.valid {
+            s.integral = self.commit(s.last_i_base, s.last_inc, o.unlimited, o.output);
+        }
+        o
+    }
+
+    /// [`Pid::step_ff`] for a caller that commits the step with the output a
+    /// downstream limiter really applied: the integrator is left as it was
+    /// for [`Pid::track`] to commit, which must follow (a cascade's position
+    /// loop tracks every step). `step_ff` followed by `track(u)` and this
+    /// followed by `track(u)` leave the same state: `step_ff`'s own commit
+    /// is the one `track` replaces.
+    #[inline(always)]
+    pub fn step_ff_then_track(&self, s: &mut PidState, r: f64, y: f64, rv: f64, ra: f64) -> PidOutput {
         // `&`, not `&&`: four independent tests, one branch.
         if !(r.is_finite() & y.is_finite() & rv.is_finite() & ra.is_finite()) {
             s.last_invalid = true;
@@ -507,7 +522,6 @@ impl Pid {
         s.last_r = r;
         s.last_rv = rv;
         s.last_ra = ra;
-        s.integral = self.commit(i_base, inc, v, u);
         PidOutput { output: u, unlimited: v, p, i, d, ff, saturated, valid: true }
     }
 
@@ -629,6 +643,39 @@ mod tests {
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()))
+    }
+
+    #[test]
+    fn a_step_left_for_track_then_tracked_is_step_ff_then_tracked() {
+        // every anti-windup, integral limits, clamps that bind, feed-forward
+        // holding the integrator, and a non-finite input on the way
+        let mut base = PidConfig::new(2.0, 30.0, 0.05, T);
+        base.derivative_filter = DerivativeFilter::TimeConstant(0.02);
+        base.output_min = -1.0;
+        base.output_max = 1.5;
+        base.integral_min = -0.8;
+        base.integral_max = 0.9;
+        base.integrate_while_moving = false;
+        let mut variants = [base; 4];
+        variants[1].anti_windup = AntiWindup::None;
+        variants[2].anti_windup = AntiWindup::BackCalculation { tracking_time_s: 0.05 };
+        variants[3].discretization = Discretization::Tustin;
+        for cfg in variants {
+            let pid = Pid::new(cfg).unwrap();
+            let (mut a, mut b) = (PidState::default(), PidState::default());
+            for k in 0..600 {
+                let r = if k % 97 < 50 { 1.0 } else { -0.7 };
+                let y = if k == 300 { f64::NAN } else { 0.3 * libm::sin(k as f64 * 0.05) };
+                let rv = if k % 40 < 5 { 0.2 } else { 0.0 };
+                let (oa, ob) = (pid.step_ff(&mut a, r, y, rv, 0.0), pid.step_ff_then_track(&mut b, r, y, rv, 0.0));
+                let bits = |o: PidOutput| (o.valid, o.saturated, [o.output, o.unlimited, o.p, o.i, o.d, o.ff].map(f64::to_bits));
+                assert_eq!(bits(oa), bits(ob), "k = {k}");
+                // the limiter downstream cuts some steps further
+                let applied = if oa.output.is_finite() { oa.output.clamp(-0.6, 1.2) } else { 0.0 };
+                assert_eq!(pid.track(&mut a, applied), pid.track(&mut b, applied));
+                assert_eq!(a, b, "k = {k}");
+            }
+        }
     }
 
     #[test]

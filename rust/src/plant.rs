@@ -979,6 +979,35 @@ mod tests {
     }
 
     #[test]
+    fn the_contact_shortcut_is_the_recomputed_contact() {
+        // the motor (no feed-through) with and without damping, and a block
+        // whose velocity feeds through from its command (then recomputed)
+        let mut damped = cfg(Actuator::Motor(motor()), Some(AntiAliasConfig { order: 2, cutoff_hz: 500.0 }));
+        damped.contact.damping_n_s_per_mm = 0.7;
+        let mut block = cfg(Actuator::Block(LtiBlock::first_order(19.5, 23.4).unwrap()), None);
+        block.contact.damping_n_s_per_mm = 0.3;
+        for c in [cfg(Actuator::Motor(motor()), None), damped, block] {
+            let p = Plant::new(c).unwrap();
+            let mut s = p.initial_state();
+            let mut n = 0;
+            for k in 0..4000 {
+                // drive it through the surface and back, stopping on it
+                let w = if k < 1500 { 2.0 } else if k < 2500 { -3.0 } else { 0.5 };
+                for w_o in [0.0, -0.0, w, -w, 7.5, f64::NAN, f64::INFINITY] {
+                    for w_new in [w, 0.0, -0.0, 1e300, f64::NAN] {
+                        let o = p.outputs(&s, w_o);
+                        assert_eq!(p.contact(&s, w_new, &o, w_o), p.outputs(&s, w_new).contact, "k = {k}, {w_o} -> {w_new}");
+                    }
+                }
+                let o = p.outputs(&s, w);
+                n += o.contact as usize;
+                p.advance(&mut s, w, o.contact);
+            }
+            assert!(n > 100 && n < 3900, "{n} ticks in contact");
+        }
+    }
+
+    #[test]
     fn bad_plant_configs_name_the_field() {
         let mut c = cfg(Actuator::Motor(motor()), Some(AntiAliasConfig { order: 4, cutoff_hz: 2000.0 }));
         assert_eq!(Plant::new(c).unwrap_err().field, "antialias.cutoff_hz");
