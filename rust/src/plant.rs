@@ -388,8 +388,9 @@ impl Plant {
     }
 
     /// Advance one period with `w` held; the contact mode is the one at the
-    /// start of the period.
-    #[inline]
+    /// start of the period. Inlined into the tick: only the arm of the
+    /// plant's order runs.
+    #[inline(always)]
     pub fn advance(&self, s: &mut PlantState, w: f64, contact: bool) {
         let m = contact as usize;
         let (phi, gam) = (&self.phi[m], &self.gam[m]);
