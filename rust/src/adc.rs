@@ -149,7 +149,7 @@ impl AdcScale {
     /// A NaN signal (a model that diverged) converts to code 0, a NaN
     /// force and the clipped flag, so that nothing downstream mistakes it
     /// for a reading.
-    #[inline]
+    #[inline(always)]
     pub fn convert(&self, signal: f64) -> AdcSample {
         if self.bits == 0 {
             return AdcSample { code: 0, force_n: signal / self.gain, clipped: false };
@@ -225,7 +225,7 @@ impl AdcChannel {
     /// `extra_noise_rms` more (a fault), drawn from `rng` in that order and
     /// only when non-zero; a `stuck` code (a fault) replaces the conversion of
     /// a real converter.
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, signal: f64, rng: &mut Rng, extra_noise_rms: f64, stuck: Option<i64>) -> AdcSample {
         let g = self.scale.gain();
         let mut signal = signal;
@@ -234,6 +234,44 @@ impl AdcChannel {
         }
         if extra_noise_rms > 0.0 {
             signal += g * extra_noise_rms * rng.normal();
+        }
+        match stuck {
+            Some(c) if self.scale.bits() > 0 => AdcSample { code: c, force_n: self.scale.force_n(c), clipped: false },
+            _ => self.scale.convert(signal),
+        }
+    }
+
+    /// The standard normal deviate of the channel's first sample, drawn from
+    /// `rng` ahead of it (0, drawing nothing, for a channel without noise):
+    /// the `ahead` that [`AdcChannel::sample_ahead`] starts from.
+    #[inline]
+    pub fn first_deviate(&self, rng: &mut Rng) -> f64 {
+        if self.noise_rms > 0.0 {
+            rng.normal()
+        } else {
+            0.0
+        }
+    }
+
+    /// [`AdcChannel::sample`] with the channel's own deviate drawn one sample
+    /// ahead: `ahead` holds this sample's (from [`AdcChannel::first_deviate`]
+    /// or the last call) and is replaced by the next one, drawn after the
+    /// extra noise. `rng` gives the same draws in the same order as with
+    /// [`AdcChannel::sample`], so the samples are the same to the bit; but
+    /// the long chain of a deviate (its inverse CDF) is computed a sample
+    /// before it is needed, off the path of the conversion.
+    #[inline(always)]
+    pub fn sample_ahead(&self, signal: f64, ahead: &mut f64, rng: &mut Rng, extra_noise_rms: f64, stuck: Option<i64>) -> AdcSample {
+        let g = self.scale.gain();
+        let mut signal = signal;
+        if self.noise_rms > 0.0 {
+            signal += g * self.noise_rms * *ahead;
+        }
+        if extra_noise_rms > 0.0 {
+            signal += g * extra_noise_rms * rng.normal();
+        }
+        if self.noise_rms > 0.0 {
+            *ahead = rng.normal();
         }
         match stuck {
             Some(c) if self.scale.bits() > 0 => AdcSample { code: c, force_n: self.scale.force_n(c), clipped: false },

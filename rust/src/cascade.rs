@@ -46,6 +46,9 @@ pub const MAX_DELAY: usize = 4;
 /// Longest delay of the force PI's output, force-loop periods.
 pub const MAX_FORCE_DELAY: usize = 4;
 
+// The delay lines index their rings modulo these: powers of two, so that is a mask.
+const _: () = assert!(MAX_DELAY.is_power_of_two() && MAX_FORCE_DELAY.is_power_of_two());
+
 /// Bits of [`TickRecord::fault_flags`].
 pub mod faults {
     /// The position PID had a non-finite input (the limiter output 0 V).
@@ -239,9 +242,15 @@ pub struct CascadeState {
     position_pid: PidState,
     limiter: LimiterState,
     rng: Rng,
+    // the next force and gap samples' noise deviates, drawn a tick ahead
+    // (AdcChannel::sample_ahead)
+    noise_ahead: f64,
+    gap_noise_ahead: f64,
     gap: GapSensorState,
     gap_rng: Rng,
     k: u64,
+    // k modulo the decimation, counted so that a tick needs no division
+    phase: u32,
     z_cmd: f64,
     z_ref: f64,
     w_prev: f64,
@@ -485,15 +494,22 @@ impl Cascade {
             pid.reset(&mut position_pid, 0.0);
         }
         let gap = self.gap.as_ref().map_or_else(GapSensorState::default, |(g, _)| g.initial_state(&plant));
+        let mut rng = Rng::new(self.cfg.seed);
+        let noise_ahead = self.adc.first_deviate(&mut rng);
+        let mut gap_rng = Rng::new(self.cfg.seed ^ GAP_SEED_SALT);
+        let gap_noise_ahead = self.gap.as_ref().map_or(0.0, |(_, adc)| adc.first_deviate(&mut gap_rng));
         CascadeState {
             plant,
             gap,
-            gap_rng: Rng::new(self.cfg.seed ^ GAP_SEED_SALT),
+            gap_rng,
+            noise_ahead,
+            gap_noise_ahead,
             force_pi,
             position_pid,
             limiter: LimiterState::default(),
-            rng: Rng::new(self.cfg.seed),
+            rng,
             k: 0,
+            phase: 0,
             z_cmd: z0,
             z_ref: z0,
             w_prev: w0,
@@ -537,7 +553,11 @@ impl Cascade {
     /// bumpless: closing the force loop again starts the force PI from the
     /// present position command; closing the position loop after an
     /// open-loop voltage starts it from the present position and voltage.
-    #[inline]
+    ///
+    /// Inlined into its callers (the run loops, the bindings' batches and
+    /// sweeps): the record is then built where it is kept, and only the
+    /// fields the caller reads are stored.
+    #[inline(always)]
     pub fn tick_drive(&self, s: &mut CascadeState, drive: Drive) -> TickRecord {
         let dt = self.cfg.plant.dt_s;
         let t = s.k as f64 * dt;
@@ -549,8 +569,11 @@ impl Cascade {
         // given in newtons of force, so it enters scaled by the gain) and
         // the reading comes back in newtons with the nominal gain only: an
         // offset of the sensor shows as a force error, as on the rig
-        let filtered = o.sensor / self.adc.scale().gain();
-        let sample = self.adc.sample(o.sensor, &mut s.rng, s.faults.extra_noise_rms_n, s.faults.adc_stuck_code);
+        let gain = self.adc.scale().gain();
+        // x/1 is x to the bit: no division at the paper's unit gain
+        let filtered = if gain == 1.0 { o.sensor } else { o.sensor / gain };
+        let sample =
+            self.adc.sample_ahead(o.sensor, &mut s.noise_ahead, &mut s.rng, s.faults.extra_noise_rms_n, s.faults.adc_stuck_code);
         if sample.clipped {
             faults |= faults::ADC_CLIPPED;
         }
@@ -558,7 +581,7 @@ impl Cascade {
         // the gap sensor: the same chain on its own channel; it only measures
         let (gap_true, gap_measured, gap_code) = match &self.gap {
             Some((sensor, adc)) => {
-                let g = adc.sample(sensor.signal(&s.plant, &s.gap), &mut s.gap_rng, 0.0, None);
+                let g = adc.sample_ahead(sensor.signal(&s.plant, &s.gap), &mut s.gap_noise_ahead, &mut s.gap_rng, 0.0, None);
                 (sensor.gap_mm(&s.plant), g.force_n, g.code)
             }
             None => (0.0, 0.0, 0),
@@ -587,7 +610,7 @@ impl Cascade {
             Drive::Force(r) => r,
             _ => f64::NAN,
         };
-        let force_update = mode == 0 && s.k % self.cfg.decimation as u64 == 0;
+        let force_update = mode == 0 && s.phase == 0;
         if force_update {
             let out = self.force_pi.step(&mut s.force_pi, r, measured);
             if !out.valid {
@@ -595,13 +618,15 @@ impl Cascade {
             }
             let d = self.cfg.force_delay as usize;
             // an invalid step holds the command: the last output goes round again
-            let fresh = if out.valid { out.output } else if d == 0 { s.z_cmd } else { s.force_queue[(s.force_head + d - 1) % d] };
+            let fresh = if out.valid { out.output } else if d == 0 { s.z_cmd } else { s.force_queue[(s.force_head + d - 1) % d % MAX_FORCE_DELAY] };
             if d == 0 {
                 s.z_cmd = fresh;
             } else {
-                s.z_cmd = s.force_queue[s.force_head];
-                s.force_queue[s.force_head] = fresh;
-                s.force_head = (s.force_head + 1) % d;
+                // force_head < d ≤ MAX_FORCE_DELAY: the mask only spares the bounds check
+                let head = s.force_head % MAX_FORCE_DELAY;
+                s.z_cmd = s.force_queue[head];
+                s.force_queue[head] = fresh;
+                s.force_head = if head + 1 == d { 0 } else { head + 1 };
             }
         }
         let (mut rv, mut ra) = (0.0, 0.0);
@@ -627,7 +652,7 @@ impl Cascade {
         }
 
         // 3. position loop and amplifier
-        let (counts, z_meas, u_cmd, u_now, mut lim_flags) = match &self.inner {
+        let (counts, z_meas, u_cmd, w, lim_flags) = match &self.inner {
             Inner::Position { pid, limiter, counts_per_mm, alpha, .. } => {
                 let (counts, z_meas) = encoder(o.z_mm + s.faults.encoder_offset_mm, *counts_per_mm);
                 let z_ref_before = s.z_ref;
@@ -641,7 +666,8 @@ impl Cascade {
                     s.z_ref += alpha * (s.z_cmd - s.z_ref);
                     // on the controller the PID uses what the RTI wrote after the last servo update
                     let z_used = if plc_timing { z_ref_before } else { s.z_ref };
-                    let u = pid.step_ff(&mut s.position_pid, z_used, z_meas, rv, ra);
+                    // committed by the track below, with the voltage applied
+                    let u = pid.step_ff_then_track(&mut s.position_pid, z_used, z_meas, rv, ra);
                     if !u.valid {
                         faults |= faults::POSITION_PID;
                     }
@@ -652,14 +678,17 @@ impl Cascade {
                     }
                     u.output
                 };
-                let lo = limiter.step(&mut s.limiter, u_cmd, o.v_mm_s);
+                // the rails and the band at this speed, for the command now and
+                // for the amplifier's cut of the delayed one below
+                let win = limiter.window(o.v_mm_s);
+                let lo = limiter.step_in(&win, &mut s.limiter, u_cmd, o.v_mm_s);
                 if lo.flags & lf::FAULT != 0 {
                     faults |= faults::LIMITER;
                 }
                 if mode != 2 {
                     pid.track(&mut s.position_pid, lo.value);
                 }
-                let lim_flags = lo.flags | clamp_flags;
+                let mut lim_flags = lo.flags | clamp_flags;
                 if lim_flags != 0 && mode == 0 && !plc_timing {
                     // the smoothed reference the PID could follow, mapped back
                     // through the command filter to the force PI's output
@@ -667,42 +696,35 @@ impl Cascade {
                     let cmd_star = z_ref_before + (ref_star - z_ref_before) / alpha;
                     self.force_pi.track(&mut s.force_pi, cmd_star);
                 }
-                (counts, z_meas, u_cmd, lo.value, lim_flags)
+                // 4. delay line, then hold over the period. Behind a
+                // computation delay the command reaches the motor at a later
+                // speed than the limiter saw: the amplifier's own current and
+                // power limit act on what it applies, against the back-EMF
+                // now. (Without a delay this is the cut already made; the
+                // slew window is centred on the command, so only the rails
+                // and the band can act.)
+                let w = self.delayed(s, lo.value);
+                let w = if self.cfg.computation_delay > 0 {
+                    let mut amp = LimiterState::default();
+                    amp.reset(w);
+                    let cut = limiter.step_in(&win, &mut amp, w, o.v_mm_s);
+                    lim_flags |= cut.flags;
+                    cut.value
+                } else {
+                    w
+                };
+                (counts, z_meas, u_cmd, w, lim_flags)
             }
             Inner::Direct { counts_per_mm } => {
                 if mode == 2 {
                     faults |= faults::DRIVE;
                 }
                 let (counts, z_meas) = encoder(o.z_mm + s.faults.encoder_offset_mm, *counts_per_mm);
-                (counts, z_meas, f64::NAN, s.z_cmd, 0)
+                let z_cmd = s.z_cmd;
+                (counts, z_meas, f64::NAN, self.delayed(s, z_cmd), 0)
             }
         };
 
-        // 4. delay line, then hold over the period
-        let w = if self.cfg.computation_delay == 0 {
-            u_now
-        } else {
-            let d = self.cfg.computation_delay as usize;
-            let out = s.delay[s.delay_head];
-            s.delay[s.delay_head] = u_now;
-            s.delay_head = (s.delay_head + 1) % d;
-            out
-        };
-        // Behind a computation delay the command reaches the motor at a later
-        // speed than the limiter saw: the amplifier's own current and power
-        // limit act on what it applies, against the back-EMF now. (Without a
-        // delay this is the cut already made; the slew window is centred on
-        // the command, so only the rails and the band can act.)
-        let w = match &self.inner {
-            Inner::Position { limiter, .. } if self.cfg.computation_delay > 0 => {
-                let mut amp = LimiterState::default();
-                amp.reset(w);
-                let lo = limiter.step(&mut amp, w, o.v_mm_s);
-                lim_flags |= lo.flags;
-                lo.value
-            }
-            _ => w,
-        };
         let (voltage_applied, current, power) = match &self.inner {
             Inner::Position { resistance_ohm, back_emf, .. } => {
                 let i = (w - back_emf * o.v_mm_s) / resistance_ohm;
@@ -710,13 +732,15 @@ impl Cascade {
             }
             Inner::Direct { .. } => (f64::NAN, f64::NAN, f64::NAN),
         };
-        let contact_now = self.plant.outputs(&s.plant, w).contact;
+        // the contact mode over the coming period, at the input held over it
+        let contact_now = self.plant.contact(&s.plant, w, &o, s.w_prev);
         if let Some((sensor, _)) = &self.gap {
             sensor.advance(&mut s.gap, &s.plant, w, contact_now);
         }
         self.plant.advance(&mut s.plant, w, contact_now);
         s.w_prev = w;
         s.k += 1;
+        s.phase = if s.phase + 1 == self.cfg.decimation { 0 } else { s.phase + 1 };
 
         TickRecord {
             t_s: t,
@@ -742,6 +766,22 @@ impl Cascade {
             contact: o.contact,
             force_update,
         }
+    }
+
+    /// `u` into the computation delay line; what leaves it (`u` itself
+    /// without a delay).
+    #[inline(always)]
+    fn delayed(&self, s: &mut CascadeState, u: f64) -> f64 {
+        let d = self.cfg.computation_delay as usize;
+        if d == 0 {
+            return u;
+        }
+        // delay_head < d ≤ MAX_DELAY: the mask only spares the bounds check
+        let head = s.delay_head % MAX_DELAY;
+        let out = s.delay[head];
+        s.delay[head] = u;
+        s.delay_head = if head + 1 == d { 0 } else { head + 1 };
+        out
     }
 
     /// Run one tick per drive sample, calling `sink` with each record.

@@ -347,9 +347,9 @@ impl Plant {
     fn outputs_at(&self, x: &[f64; MAX], w: f64) -> Outputs {
         let mut z = 0.0;
         let mut v = self.dv * w;
-        for j in 0..self.n_mech {
-            z += self.cz[j] * x[j];
-            v += self.cv[j] * x[j];
+        for ((cz, cv), xj) in self.cz.iter().zip(&self.cv).zip(x).take(self.n_mech) {
+            z += cz * xj;
+            v += cv * xj;
         }
         let c = &self.cfg.contact;
         let f_lin = c.stiffness_n_per_mm * (z - c.surface_mm) + c.damping_n_s_per_mm * v;
@@ -357,7 +357,8 @@ impl Plant {
         let f = if contact { f_lin } else { 0.0 };
         let sensor_in = self.cfg.sensor_gain * f + self.cfg.sensor_offset;
         let sensor = match self.aaf_out {
-            Some(i) => x[i],
+            // i < n ≤ MAX: the mask only spares the bounds check
+            Some(i) => x[i % MAX],
             None => sensor_in,
         };
         Outputs { z, v, f, contact, sensor, sensor_in }
@@ -371,27 +372,74 @@ impl Plant {
         PlantOutputs { z_mm: o.z, v_mm_s: o.v, force_n: o.f, sensor: o.sensor, contact: o.contact }
     }
 
-    /// Advance one period with `w` held; the contact mode is the one at the
-    /// start of the period.
+    /// `self.outputs(s, w).contact`, given `o = self.outputs(s, w_o)` at the
+    /// same state for another input `w_o`: without recomputing the outputs
+    /// when the input cannot change the contact. With no feed-through to the
+    /// velocity (`dv = 0`, the motor) and both inputs finite, the two
+    /// velocities differ at most in the sign of a zero (`0·w`), and so the
+    /// contact forces, which a zero's sign cannot put above 0.
     #[inline]
+    pub fn contact(&self, s: &PlantState, w: f64, o: &PlantOutputs, w_o: f64) -> bool {
+        if self.dv == 0.0 && w.is_finite() && w_o.is_finite() {
+            o.contact
+        } else {
+            self.outputs(s, w).contact
+        }
+    }
+
+    /// Advance one period with `w` held; the contact mode is the one at the
+    /// start of the period. Inlined into the tick: only the arm of the
+    /// plant's order runs.
+    #[inline(always)]
     pub fn advance(&self, s: &mut PlantState, w: f64, contact: bool) {
         let m = contact as usize;
-        let phi = &self.phi[m];
-        let gam = &self.gam[m];
-        let n = self.n;
-        // Copy the state at the start of the period (written a tick ago) and
-        // store the new one element by element: building it in a local and
-        // copying that back wide stalls the copy on the narrow stores just
-        // made (no store-to-load forwarding), a fifth of a linear tick.
-        let x = s.x;
-        for i in 0..n {
-            let row = &phi.a[i];
-            let mut acc = gam[i][0] * w + gam[i][1];
-            for j in 0..n {
-                acc += row[j] * x[j];
-            }
-            s.x[i] = acc;
+        let (phi, gam) = (&self.phi[m], &self.gam[m]);
+        // One matrix update per plant order, unrolled with its bounds known
+        // (no bounds checks, no loop counters): a run-time `n` cost a sixth
+        // of the physical tick in loop overhead. The order is fixed for a
+        // plant, so the jump is always predicted.
+        macro_rules! fixed {
+            ($($n:literal)*) => {
+                match self.n {
+                    $($n => advance_fixed::<$n>(phi, gam, &mut s.x, w),)*
+                    _ => advance_any(self.n, phi, gam, &mut s.x, w),
+                }
+            };
         }
+        fixed!(1 2 3 4 5 6 7 8 9 10 11 12 13 14);
+    }
+}
+
+/// `x ← Φ·x + Γ_w·w + Γ_1` over the leading `N` states, each row summed in
+/// the order `Γ_w·w + Γ_1 + Φ[i][0]·x[0] + … + Φ[i][N−1]·x[N−1]`.
+///
+/// The state at the start of the period is copied and the new one stored
+/// element by element: building it in a local and copying that back wide
+/// stalls the copy on the narrow stores just made (no store-to-load
+/// forwarding).
+#[inline(always)]
+fn advance_fixed<const N: usize>(phi: &Mat, gam: &[[f64; 2]; MAX], x: &mut [f64; MAX], w: f64) {
+    const { assert!(N <= MAX) };
+    let x0: [f64; N] = core::array::from_fn(|j| x[j]);
+    for i in 0..N {
+        let row = &phi.a[i];
+        let mut acc = gam[i][0] * w + gam[i][1];
+        for j in 0..N {
+            acc += row[j] * x0[j];
+        }
+        x[i] = acc;
+    }
+}
+
+/// [`advance_fixed`] for an order known only at run time (same sums).
+fn advance_any(n: usize, phi: &Mat, gam: &[[f64; 2]; MAX], x: &mut [f64; MAX], w: f64) {
+    let x0 = *x;
+    for ((xi, row), g) in x.iter_mut().zip(&phi.a).zip(gam).take(n) {
+        let mut acc = g[0] * w + g[1];
+        for (r, xj) in row.iter().zip(&x0).take(n) {
+            acc += r * xj;
+        }
+        *xi = acc;
     }
 }
 
@@ -929,6 +977,35 @@ mod tests {
             p.advance(&mut s, w, false);
         }
         assert!((p.outputs(&s, w).z_mm - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_contact_shortcut_is_the_recomputed_contact() {
+        // the motor (no feed-through) with and without damping, and a block
+        // whose velocity feeds through from its command (then recomputed)
+        let mut damped = cfg(Actuator::Motor(motor()), Some(AntiAliasConfig { order: 2, cutoff_hz: 500.0 }));
+        damped.contact.damping_n_s_per_mm = 0.7;
+        let mut block = cfg(Actuator::Block(LtiBlock::first_order(19.5, 23.4).unwrap()), None);
+        block.contact.damping_n_s_per_mm = 0.3;
+        for c in [cfg(Actuator::Motor(motor()), None), damped, block] {
+            let p = Plant::new(c).unwrap();
+            let mut s = p.initial_state();
+            let mut n = 0;
+            for k in 0..4000 {
+                // drive it through the surface and back, stopping on it
+                let w = if k < 1500 { 2.0 } else if k < 2500 { -3.0 } else { 0.5 };
+                for w_o in [0.0, -0.0, w, -w, 7.5, f64::NAN, f64::INFINITY] {
+                    for w_new in [w, 0.0, -0.0, 1e300, f64::NAN] {
+                        let o = p.outputs(&s, w_o);
+                        assert_eq!(p.contact(&s, w_new, &o, w_o), p.outputs(&s, w_new).contact, "k = {k}, {w_o} -> {w_new}");
+                    }
+                }
+                let o = p.outputs(&s, w);
+                n += o.contact as usize;
+                p.advance(&mut s, w, o.contact);
+            }
+            assert!(n > 100 && n < 3900, "{n} ticks in contact");
+        }
     }
 
     #[test]
