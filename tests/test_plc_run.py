@@ -381,3 +381,32 @@ def test_design_checks_the_spring_laws_loop_gain_against_the_sampled_limit(k_v: 
     # the limit is the P loop's (zero 0) with the PLC's delay: between the host's and none
     host = spring_law_check(r.with_overrides(["force_loop.location=host"]))
     assert host is not None and host["stability_limit_loop_gain"] < c["stability_limit_loop_gain"] < 11.7
+
+
+def test_the_record_starts_at_cycle_0_whatever_the_gathers_phase_against_the_start(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # in real time the gather's start and the PLC's land on servo cycles the
+    # link decides: hold the gather's first sample 0..9 cycles before the
+    # loop's start (the gather period is one force-loop step, 10 cycles)
+    from forcectl.data import read_data
+    from forcectl.experiment.preflight import force_loop_cycles
+
+    r = pmac_rig(*SHORT, "pmac.motor=2", "force_sensor.gain=1.6")
+    first_scans = set()
+    start = PmacClient.start_gather
+    for shift in range(10):
+        vp = VirtualPmac(r, realtime=False, faults=OneShotFaults())
+
+        def start_then_wait(self: PmacClient, _shift: int = shift, _vp: VirtualPmac = vp) -> None:
+            start(self)
+            _vp.advance(_shift * r.servo_period_s)
+
+        monkeypatch.setattr(PmacClient, "start_gather", start_then_wait)
+        res, _ = run_pmac(r, tmp_path / str(shift), vp=vp)
+        assert res.status == "completed", res.message
+        rec = read_record(res.run_dir / "force.csv")
+        assert np.array_equal(rec["cycle"], np.arange(force_loop_cycles(r))), (shift, rec["cycle"][:3])
+        g = read_data(res.run_dir / "gather.csv")
+        running = np.flatnonzero(np.asarray(g["plc_state"]) != 0)
+        first_scans.add(int(np.asarray(g["plc_scan"])[running[0]]))
+    # every phase was seen, the one where a sample falls on the start's own scan too
+    assert first_scans == set(range(1, 11)), first_scans

@@ -341,6 +341,7 @@ def gather_rows(
     data: Columns,
     ref_of: Callable[[NDArray[np.float64]], NDArray[np.float64]],
     capacity: int | None = None,
+    period_servo_cycles: int | None = None,
 ) -> list[tuple[Any, ...]]:
     """The record's rows from the gather: one per gathered sample of the running PLC.
 
@@ -353,6 +354,14 @@ def gather_rows(
     :data:`forcectl.pmac.memory.GAP_GATHER_SOURCE`) each row ends with
     ``gap_mm``, its code through :attr:`forcectl.config.Rig.gap_scale`
     (:func:`forcectl.experiment.record.record_columns`).
+
+    A gather samples in the servo interrupt, before that cycle's PLC scan:
+    when a sample falls on the PLC's first running scan (the gather's phase
+    against the start is wherever the two commands landed), it still shows
+    the idle state, and the next one, ``period_servo_cycles`` later, is
+    already a step on. That sample is the loop's start: the A/D and
+    position the first PI step read, so it is cycle 0 (its commanded
+    position the one before the step's output).
     """
     from ..pmac.forceplc import PlcState
     from ..pmac.memory import GAP_GATHER_SOURCE
@@ -371,8 +380,18 @@ def gather_rows(
     # the samples of the running loop, each force-loop cycle once: after
     # the PLC stops, trips or retracts its words stay where they were, or
     # count on (the trip itself is in the footer and in gather.csv)
-    cycle_all = scan // scans_per_step
     keep = ((state == PlcState.RUNNING) | (state == PlcState.HOLDING)) & (scan >= 0)
+    running = np.flatnonzero(keep)
+    if period_servo_cycles and len(running) and running[0] > 0:
+        # the first running sample a whole gather period after the start:
+        # the sample before it fell on the start's own scan (see above)
+        i = int(running[0])
+        period_scans = round(period_servo_cycles * rig.servo_period_s / scan_s)
+        if scan[i] == period_scans >= scans_per_step and state[i - 1] == PlcState.IDLE:
+            scan = scan.copy()
+            scan[i - 1] = 0
+            keep[i - 1] = True
+    cycle_all = scan // scans_per_step
     cand = np.flatnonzero(keep)
     if len(cand):
         c = cycle_all[cand]

@@ -137,7 +137,7 @@ def recover_run(run_dir: str | os.PathLike[str], *, port: str | None = None, pro
 
     n_cycles = force_loop_cycles(rig)
     T = rig.force_loop_period_s
-    rows = gather_rows(run, plc, data, lambda t: reference_samples(rig.reference, t), n_cycles)
+    rows = gather_rows(run, plc, data, lambda t: reference_samples(rig.reference, t), n_cycles, setup.period_servo_cycles)
     if not rows:
         # a PMAC reset since (the gather is gone), or another PMAC: the
         # folder stays as it is, for a recover from the right one

@@ -421,7 +421,9 @@ def _run_on(
             from .plc_loop import gather_rows, gather_time_offset_s
 
             try:
-                for row in gather_rows(run, plc, gather_data, lambda t: reference_samples(rig.reference, t), n_cycles):
+                gathered = gather_rows(run, plc, gather_data, lambda t: reference_samples(rig.reference, t), n_cycles,
+                                       gather.period_servo_cycles if gather else None)
+                for row in gathered:
                     rec.row(row)
                 offset = gather_time_offset_s(rig, plc, gather_data, gather.period_servo_cycles if gather else 0)
             except Exception as ge:  # noqa: BLE001 - the footer must still be written, with the cause
