@@ -42,7 +42,7 @@ use crate::linalg::{expm, Mat};
 use crate::metrics::{step_metrics, ActuatorMetrics, StepSpec};
 use crate::noise::Rng;
 use crate::pid::{Pid, PidState};
-use crate::plant::{Actuator, LtiBlock, Plant, PlantState, MAX_BLOCK_ORDER};
+use crate::plant::{solve_steady, Actuator, LtiBlock, Plant, PlantState};
 use crate::sweep::{Signal, SweepPoint};
 
 /// Points advanced together by [`run_lanes`].
@@ -477,42 +477,6 @@ impl Affine {
         let w0 = if z1 != 0.0 { z / z1 } else { 0.0 };
         Self { phi, g_w, g_1, cz, cv, dv, x0, w0 }
     }
-}
-
-/// `A·x = −B` by Gaussian elimination with partial pivoting, as the plant
-/// solves it for its initial state (zeros when `A` is singular).
-fn solve_steady(b: &LtiBlock) -> [f64; MAX_BLOCK_ORDER] {
-    let n = b.n;
-    let mut m = [[0.0; MAX_BLOCK_ORDER + 1]; MAX_BLOCK_ORDER];
-    for i in 0..n {
-        m[i][..n].copy_from_slice(&b.a[i][..n]);
-        m[i][n] = -b.b[i];
-    }
-    for col in 0..n {
-        let mut piv = col;
-        for r in col + 1..n {
-            if libm::fabs(m[r][col]) > libm::fabs(m[piv][col]) {
-                piv = r;
-            }
-        }
-        if m[piv][col] == 0.0 {
-            return [0.0; MAX_BLOCK_ORDER];
-        }
-        m.swap(col, piv);
-        for r in 0..n {
-            if r != col {
-                let f = m[r][col] / m[col][col];
-                for c in col..=n {
-                    m[r][c] -= f * m[col][c];
-                }
-            }
-        }
-    }
-    let mut x = [0.0; MAX_BLOCK_ORDER];
-    for i in 0..n {
-        x[i] = m[i][n] / m[i][i];
-    }
-    x
 }
 
 /// `L` points of order `N` in struct-of-arrays form.

@@ -833,8 +833,9 @@ fn discretize(mech: &Mech, n: usize, af: &Mat, bf: &[f64; MAX], sig: &SensorSign
 }
 
 /// Steady state of a block for a unit input: solve `A·x = −B` by Gaussian
-/// elimination with partial pivoting (zeros when `A` is singular).
-fn solve_steady(b: &LtiBlock) -> [f64; MAX_BLOCK_ORDER] {
+/// elimination with partial pivoting (zeros when `A` is singular). The sweep's
+/// LTI kernel (`linear.rs`) starts its points from the same state.
+pub(crate) fn solve_steady(b: &LtiBlock) -> [f64; MAX_BLOCK_ORDER] {
     let n = b.n;
     let mut m = [[0.0; MAX_BLOCK_ORDER + 1]; MAX_BLOCK_ORDER];
     for i in 0..n {
