@@ -87,8 +87,12 @@ class Gathering:
     def _gather_take(self, cols: dict[str, np.ndarray]) -> None:
         n = len(cols["time_s"])
         period = max(1, int(self.ivars[19]))
-        idx = np.arange(self._gather_phase, n, period)
-        self._gather_phase = (self._gather_phase - n) % period
+        # the phase: cycles until the next sample, counted from the last with
+        # the I19 of then (an I19 written since counts from the next sample
+        # on); the same samples however the cycles are cut into takes
+        phase = self._gather_phase
+        idx = np.arange(phase, n, period)
+        self._gather_phase = phase - n if phase >= n else (phase - n) % period
         room = self._gather_capacity() - self._gather_samples
         take = min(room, len(idx))
         if take > 0:
