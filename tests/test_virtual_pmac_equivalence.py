@@ -72,13 +72,14 @@ def _labelled_card(i19: int, words: int, offset: int, scale: int) -> VirtualPmac
     return vp
 
 
-def _gathered(vp: VirtualPmac) -> dict[str, np.ndarray]:
+def _gathered(vp: VirtualPmac, sources: list[p.GatherSource] | None = None) -> dict[str, np.ndarray]:
+    sources = _sources() if sources is None else sources
     reply = _send(vp, "LIST GATHER")
     assert reply.endswith(ACK)
     text = reply[:-1].decode().replace("\r", "\n").strip()
     if not text:
-        return {s.name: np.zeros(0, np.int64) for s in _sources()}
-    return p.decode_gather_raw(text, _sources())
+        return {s.name: np.zeros(0, np.int64) for s in sources}
+    return p.decode_gather_raw(text, sources)
 
 
 @pytest.mark.parametrize(
@@ -126,3 +127,31 @@ def test_lowering_i19_mid_gather_samples_the_same_cycles_whether_or_not_the_host
         assert _gathered(vp)["I21"].tolist() == [0]
     _run_to(vp, 7)
     np.testing.assert_array_equal(_gathered(vp)["I21"], [0, 4, 5, 6])
+
+
+@pytest.mark.parametrize(("scans", "i19"), [(5, 1), (20, 1), (20, 3)])
+def test_a_reset_a_plc_commands_keeps_the_cycles_gathered_before_it(scans: int, i19: int) -> None:
+    # every cycle run while gathering is gathered, up to the reset that stops
+    # it, whether or not the PLC wrote memory in between (the tree before
+    # the keep-and-flush change dropped the cycles since the PLC's last
+    # memory write: this PLC writes none, so it kept only the first)
+    vp = _card()
+    for line in [
+        f"I5=2 I8=0 I19={i19} I20=$1 I21=${0x400000 | X_WORD:X}",
+        "M190->X:$07F2,0,24,U",
+        "M190=7",
+        "OPEN PLC 1 CLEAR",
+        "P1=P1+1",
+        f"IF (P1={scans})",
+        'CMD"$$$"',
+        "ENDIF",
+        "CLOSE",
+        "DEFINE GATHER 200",
+        "ENABLE PLC 1",
+        "GATHER",
+    ]:
+        assert _send(vp, line) == ACK, line
+    vp.advance((scans + 10) * vp.dt)
+    assert not vp.plc_enabled  # the reset disabled the PLC (cycles 0 .. scans-1 ran before)
+    got = _gathered(vp, _sources()[:1])["I21"]
+    np.testing.assert_array_equal(got, np.full(len(range(0, scans, i19)), 7))
