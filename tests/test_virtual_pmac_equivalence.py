@@ -155,3 +155,23 @@ def test_a_reset_a_plc_commands_keeps_the_cycles_gathered_before_it(scans: int, 
     assert not vp.plc_enabled  # the reset disabled the PLC (cycles 0 .. scans-1 ran before)
     got = _gathered(vp, _sources()[:1])["I21"]
     np.testing.assert_array_equal(got, np.full(len(range(0, scans, i19)), 7))
+
+
+def test_lines_after_a_stored_approx_line_are_refused_once_the_tolerance_is_gone_and_nothing_fails_inside() -> None:
+    # a line is checked as the whole program compiles (``~`` needs the
+    # undocumented tolerance, ERR003 without it): once plc_approx_tolerance is
+    # None the stored ``IF (P1~3)`` refuses every line entered after it, in
+    # the same buffer session or a later one, and the card answers ERR003
+    # itself instead of through an internal failure
+    vp = _card()
+    vp.plc_approx_tolerance = 0.25
+    for line in ["OPEN PLC 1 CLEAR", "IF (P1~3)", "CLOSE"]:
+        assert _send(vp, line) == ACK, line
+    vp.plc_approx_tolerance = None
+    err3 = b"\x07ERR003\r"
+    assert [_send(vp, line) for line in ["OPEN PLC 1", "P2=1", "ENDIF", "CLOSE"]] == [ACK, err3, err3, ACK]
+    assert [_send(vp, line) for line in ["OPEN PLC 2 CLEAR", "P3=1", "CLOSE", "OPEN PLC 1", "P4=1", "CLOSE"]] == [
+        ACK, ACK, ACK, ACK, err3, ACK]
+    assert _send(vp, "ENABLE PLC 1") == err3
+    assert vp.plc[1] == ["IF (P1~3)"] and vp.plc[2] == ["P3=1"]
+    assert vp.internal_failures == 0, vp.last_internal_failure

@@ -164,13 +164,16 @@ class Plcs:
         n = self._open_plc
         assert n is not None
         stored = self.plc[n]
-        entry = self._plc_entry
-        if entry is None or entry[0] != n or entry[1].lines != stored:
-            comp = Compiler(degrees=True, approx_tolerance=self.plc_approx_tolerance)
-            for text in stored:
-                comp.add(text)  # stored lines passed this check when they were entered
-            entry = self._plc_entry = (n, comp)
+        entry, tolerance = self._plc_entry, self.plc_approx_tolerance
         try:
+            if entry is None or entry[0] != n or entry[1].lines != stored or entry[1].approx_tolerance != tolerance:
+                # the stored lines are checked again as the program now compiles:
+                # one the tolerance no longer lets through refuses the line (ERR003)
+                self._plc_entry = None
+                comp = Compiler(degrees=True, approx_tolerance=tolerance)
+                for text in stored:
+                    comp.add(text)
+                entry = self._plc_entry = (n, comp)
             entry[1].add(line)
         except PlcError as e:
             raise VirtualPmacError(int(e.code[3:]), f"PLC {n}: {e}") from None
