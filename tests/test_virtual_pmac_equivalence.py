@@ -18,6 +18,7 @@ import pytest
 import forcectl
 from forcectl.pmac import protocol as p
 from forcectl.pmac.virtual import VirtualPmac
+from lockstep import RIG
 
 ACK = b"\x06"
 
@@ -26,7 +27,7 @@ X_WORD, Y_WORD, D_WORD = 0x07F2, 0x07F3, 0x07F4
 
 
 def _card(*overrides: str) -> VirtualPmac:
-    rig = forcectl.load_rig("/work/main/examples/paper-rig.toml", list(overrides))
+    rig = forcectl.load_rig(RIG, list(overrides))
     # a link so fast that the host's lines take no servo cycle: the cycles run are the advances
     return VirtualPmac(rig, realtime=False, baudrate=10**12)
 
