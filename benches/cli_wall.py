@@ -31,6 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import cpu_name
+
 ROOT = Path(__file__).resolve().parents[1]
 
 COMMANDS = {
@@ -51,14 +53,6 @@ def _run(tree: str, args: list[str]) -> tuple[float, subprocess.CompletedProcess
     return time.perf_counter() - t0, proc
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,10 +100,10 @@ def main(argv: list[str] | None = None) -> int:
             h.wait()
 
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    print(f"machine: {_cpu_model()}, {os.cpu_count()} logical CPUs; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; "
+    print(f"machine: {cpu_name()}, {os.cpu_count()} logical CPUs; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; "
           f"{a.hogs} hog(s); {a.rounds} rounds; python {platform.python_version()}")
     peer = trees[0][0]
-    result: dict[str, object] = {"cpu": _cpu_model(), "nproc": os.cpu_count(), "hogs": a.hogs, "rounds": a.rounds,
+    result: dict[str, object] = {"cpu": cpu_name(), "nproc": os.cpu_count(), "hogs": a.hogs, "rounds": a.rounds,
                                  "identical": same, "load": list(load), "times": times}
     print(f"{'command':8s} {'tree':10s} {'median s':>9s} {'min s':>7s} {'max s':>7s} {'vs ' + peer:>10s}")
     for cmd in a.commands:

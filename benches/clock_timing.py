@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 import forcectl
+from _machine import cpu_name
 from forcectl import _native
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,14 +60,7 @@ PERIODS = (("force loop, 10 servo cycles", 4.45e-3), ("servo rate, 2.26 kHz", 1.
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     return f"{cpu}, {os.cpu_count()} logical CPUs (shared), {platform.system()} {platform.release()}"
 
 

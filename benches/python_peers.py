@@ -38,6 +38,7 @@ import scipy.signal
 import simple_pid
 
 import forcectl
+from _machine import cpu_name
 from forcectl import _native
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,14 +51,7 @@ CUTOFF_HZ = 500.0
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     return f"{cpu}, {os.cpu_count()} logical CPUs (shared), {platform.system()} {platform.release()}"
 
 

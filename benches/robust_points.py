@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 import forcectl
+from _machine import cpu_name
 from forcectl.sim import sweep_points
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,11 +45,6 @@ VARY = ["contact.stiffness_n_per_mm=±30%", "motor.k_mm_per_s2_per_v=±10%", "mo
         "position_loop.kp_v_per_mm=±20%"]
 
 
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or "unknown"
 
 
 def rate(rig: forcectl.Rig, points: list[dict[str, float]], **kw: object) -> float:

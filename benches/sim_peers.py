@@ -40,6 +40,7 @@ import control as ct
 import numpy as np
 
 import forcectl
+from _machine import cpu_name
 from forcectl.sim import simulate, sweep
 
 RIG = Path(__file__).resolve().parents[1] / "examples" / "paper-rig.toml"
@@ -52,14 +53,6 @@ def figure5(loop_gain: float, zero: float) -> ct.TransferFunction:
     return ct.feedback((kp + kp * zero / s) * ct.tf([19.5], [1.0, 23.4]) * K_SPRING, 1)
 
 
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def median_time(fn, repeat: int) -> float:

@@ -50,6 +50,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from _machine import cpu_name
+
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "examples" / "paper-rig.toml"
 PY = sys.executable
@@ -329,8 +331,7 @@ def print_lockstep(results: dict[str, list[dict[str, Any]]]) -> None:
 
 
 def _machine() -> dict[str, Any]:
-    model = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                  if ln.startswith("model name")), "?")
+    model = cpu_name()
     return {"cpu": model, "nproc": os.cpu_count(), "loadavg": os.getloadavg(), "python": sys.version.split()[0]}
 
 
